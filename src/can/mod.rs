@@ -1,0 +1,3 @@
+//! CAN: the DBC signal codec, candump `-L` logs and SocketCAN.
+
+pub mod codec;

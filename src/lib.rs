@@ -1,0 +1,15 @@
+//! epb-estimator: a real-time estimator of the pressure inside a truck's
+//! spring brake chamber, from the EPB module's own pressure on CAN.
+//!
+//! The layout is the architecture (see ARCHITECTURE.md):
+//! - [`model`]: the physics of MODEL.md, pure, no I/O; one tick = 1 ms.
+//! - [`can`]: the DBC codec, candump logs, SocketCAN.
+//! - [`rt`]: the realtime loop, clocks and latency statistics.
+//! - [`service`]: wires configuration, CAN and the loop into `run`,
+//!   `replay`, `simulate`, `latency` and `calibrate`.
+
+pub mod can;
+pub mod error;
+pub mod model;
+pub mod rt;
+pub mod service;

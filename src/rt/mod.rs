@@ -1,0 +1,1 @@
+//! The realtime loop, its clocks and latency statistics.

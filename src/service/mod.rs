@@ -1,0 +1,1 @@
+//! The service: wires configuration, CAN and the loop into the commands.
