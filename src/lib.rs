@@ -9,6 +9,7 @@
 //!   `replay`, `simulate`, `latency` and `calibrate`.
 
 pub mod can;
+pub mod config;
 pub mod error;
 pub mod model;
 pub mod rt;

@@ -1,1 +1,79 @@
-fn main() {}
+//! The `epb-estimator` command line: parses arguments, calls the service and
+//! maps errors to SPEC.md's exit statuses. Nothing else lives here.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use epb_estimator::error::{CliError, exit};
+use epb_estimator::service;
+
+#[derive(Parser)]
+#[command(
+    name = "epb-estimator",
+    version,
+    about = "Real-time estimate of the pressure in a truck's spring brake chamber"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The model alone on an EPB pressure profile.
+    Simulate {
+        /// Configuration file (default: the bundled one).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// A MODEL.md scenario: full-release, partial-release, full-cycle,
+        /// two-step, partial-cycle, full-release-long-pipe.
+        #[arg(long, conflicts_with = "profile", required_unless_present = "profile")]
+        scenario: Option<String>,
+        /// A `t_s,p_epb_kpa` CSV of breakpoints, each held until the next.
+        #[arg(long)]
+        profile: Option<PathBuf>,
+        /// Override a model key, e.g. `--set pipe_length_m=10`.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Write the trace CSV here (`-`: standard output).
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Write an SVG plot here.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let status = if e.use_stderr() { exit::USAGE } else { exit::OK };
+            let _ = e.print();
+            return ExitCode::from(status as u8);
+        }
+    };
+    match dispatch(cli.command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("epb-estimator: {e}");
+            ExitCode::from(e.status as u8)
+        }
+    }
+}
+
+fn dispatch(command: Command) -> Result<(), CliError> {
+    match command {
+        Command::Simulate { config, scenario, profile, set, csv, plot } => {
+            service::simulate::run(&service::simulate::SimulateArgs {
+                config,
+                scenario,
+                profile,
+                set,
+                csv,
+                plot,
+            })
+        }
+    }
+}

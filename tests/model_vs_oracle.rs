@@ -5,7 +5,7 @@
 mod common;
 
 use common::oracle::Oracle;
-use epb_estimator::model::profile::{simulate, Profile, Scenario, SCENARIOS};
+use epb_estimator::model::profile::{Profile, SCENARIOS, Scenario, simulate};
 use epb_estimator::model::{Model, ModelParams};
 
 const TOL_KPA: f64 = 0.5;
@@ -46,8 +46,13 @@ fn assert_close(what: &str, params: &ModelParams, profile: &Profile) {
 /// A staircase through every regime: release in steps, re-apply in steps,
 /// small steps inside the hysteresis band, a dump and a full re-apply.
 fn staircase() -> Profile {
-    let levels = [850.0, 620.0, 480.0, 530.0, 440.0, 300.0, 150.0, 190.0, 40.0, 0.0, 350.0, 520.0, 900.0, 100.0, 750.0];
-    Profile { breakpoints: levels.iter().enumerate().map(|(i, &p)| (i as f64 * 0.7, p)).collect(), end_s: 10.5 }
+    let levels = [
+        850.0, 620.0, 480.0, 530.0, 440.0, 300.0, 150.0, 190.0, 40.0, 0.0, 350.0, 520.0, 900.0, 100.0, 750.0,
+    ];
+    Profile {
+        breakpoints: levels.iter().enumerate().map(|(i, &p)| (i as f64 * 0.7, p)).collect(),
+        end_s: 10.5,
+    }
 }
 
 #[test]
@@ -67,13 +72,30 @@ fn other_parameter_sets_stay_within_tolerance_of_the_oracle() {
         ("pipe 20 m", &[("pipe_length_m", 20.0)]),
         ("nozzles 3 mm²", &[("nozzle1_area_mm2", 3.0), ("nozzle2_area_mm2", 3.0)]),
         ("nozzles 40 mm²", &[("nozzle1_area_mm2", 40.0), ("nozzle2_area_mm2", 40.0)]),
-        ("pipe 0.5 m, nozzles 40 mm²", &[("pipe_length_m", 0.5), ("nozzle1_area_mm2", 40.0), ("nozzle2_area_mm2", 40.0)]),
-        ("pipe 20 m, nozzles 3 mm²", &[("pipe_length_m", 20.0), ("nozzle1_area_mm2", 3.0), ("nozzle2_area_mm2", 3.0)]),
-        ("pipe 0.5 m, nozzles 3/40 mm²", &[("pipe_length_m", 0.5), ("nozzle1_area_mm2", 3.0), ("nozzle2_area_mm2", 40.0)]),
+        (
+            "pipe 0.5 m, nozzles 40 mm²",
+            &[("pipe_length_m", 0.5), ("nozzle1_area_mm2", 40.0), ("nozzle2_area_mm2", 40.0)],
+        ),
+        (
+            "pipe 20 m, nozzles 3 mm²",
+            &[("pipe_length_m", 20.0), ("nozzle1_area_mm2", 3.0), ("nozzle2_area_mm2", 3.0)],
+        ),
+        (
+            "pipe 0.5 m, nozzles 3/40 mm²",
+            &[("pipe_length_m", 0.5), ("nozzle1_area_mm2", 3.0), ("nozzle2_area_mm2", 40.0)],
+        ),
         ("no friction", &[("hysteresis_kpa", 0.0)]),
         ("worn brake", &[("max_stroke_mm", 20.0)]),
         ("soft brake, big band", &[("brake_stiffness_kn_per_m", 150.0), ("hysteresis_kpa", 150.0)]),
-        ("stiffest documented corner", &[("pipe_length_m", 0.5), ("pipe_diameter_mm", 6.0), ("nozzle1_area_mm2", 50.0), ("nozzle2_area_mm2", 50.0)]),
+        (
+            "stiffest documented corner",
+            &[
+                ("pipe_length_m", 0.5),
+                ("pipe_diameter_mm", 6.0),
+                ("nozzle1_area_mm2", 50.0),
+                ("nozzle2_area_mm2", 50.0),
+            ],
+        ),
     ];
     for (name, changes) in sets {
         let p = with(changes);

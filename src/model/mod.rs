@@ -162,10 +162,7 @@ impl Model {
         let v_c = d.v_max_m3 - d.area_piston_m2 * x;
         let c_c = v_c / (d.gamma * d.rt) + p_c * d.area_piston_m2 * s / d.rt;
         let f = [(m1.m_dot - m2.m_dot) / d.c_pipe, m2.m_dot / c_c];
-        let j = [
-            [(m1.d_pb - m2.d_pa) / d.c_pipe, -m2.d_pb / d.c_pipe],
-            [m2.d_pa / c_c, m2.d_pb / c_c],
-        ];
+        let j = [[(m1.d_pb - m2.d_pa) / d.c_pipe, -m2.d_pb / d.c_pipe], [m2.d_pa / c_c, m2.d_pb / c_c]];
         (f, j)
     }
 
@@ -179,12 +176,10 @@ impl Model {
         let gh = ROS2_GAMMA * h;
         let a = [[1.0 - gh * j[0][0], -gh * j[0][1]], [-gh * j[1][0], 1.0 - gh * j[1][1]]];
         let det = a[0][0] * a[1][1] - a[0][1] * a[1][0];
-        let solve = |b: [f64; 2]| {
-            [(b[0] * a[1][1] - a[0][1] * b[1]) / det, (a[0][0] * b[1] - a[1][0] * b[0]) / det]
-        };
+        let solve =
+            |b: [f64; 2]| [(b[0] * a[1][1] - a[0][1] * b[1]) / det, (a[0][0] * b[1] - a[1][0] * b[0]) / det];
         let k1 = solve(f0);
-        let (f1, _) =
-            self.rhs(p_epb, s.p_pipe_pa + h * k1[0], s.p_chamber_pa + h * k1[1], s.x_m);
+        let (f1, _) = self.rhs(p_epb, s.p_pipe_pa + h * k1[0], s.p_chamber_pa + h * k1[1], s.x_m);
         let k2 = solve([f1[0] - 2.0 * k1[0], f1[1] - 2.0 * k1[1]]);
         s.p_pipe_pa += h * (1.5 * k1[0] + 0.5 * k2[0]);
         s.p_chamber_pa += h * (1.5 * k1[1] + 0.5 * k2[1]);

@@ -115,13 +115,36 @@ pub const KEYS: &[(&str, Range)] = &[
     ("pipe_diameter_mm", Range::closed(6.0, 16.0, "inner diameter of the pipe")),
     ("pipe_length_m", Range::closed(0.5, 30.0, "length of the pipe")),
     ("piston_area_cm2", Range::closed(20.0, 500.0, "effective piston area; 194 for type 24/30")),
-    ("threshold_kpa", Range::open_low(0.0, 1500.0, "P_th: gauge pressure at which the piston starts to move")),
-    ("contact_kpa", Range::closed(0.0, 1500.0, "P_ct: gauge pressure at which the pads touch; below threshold_kpa")),
+    (
+        "threshold_kpa",
+        Range::open_low(0.0, 1500.0, "P_th: gauge pressure at which the piston starts to move"),
+    ),
+    (
+        "contact_kpa",
+        Range::closed(0.0, 1500.0, "P_ct: gauge pressure at which the pads touch; below threshold_kpa"),
+    ),
     ("free_stroke_mm", Range::open_low(0.0, 200.0, "x_ct: stroke at contact; below max_stroke_mm")),
     ("max_stroke_mm", Range::open_low(0.0, 200.0, "x_max: mechanical end of stroke")),
-    ("brake_stiffness_kn_per_m", Range::closed(0.0, 100_000.0, "K_fb: foundation brake stiffness after contact")),
-    ("chamber_volume_l", Range::open_low(0.0, 20.0, "V_max: chamber volume, piston released; more than piston area × max stroke")),
-    ("hysteresis_kpa", Range::closed(0.0, 300.0, "H: seal-friction band between release and supply; 0 is the thesis's model")),
+    (
+        "brake_stiffness_kn_per_m",
+        Range::closed(0.0, 100_000.0, "K_fb: foundation brake stiffness after contact"),
+    ),
+    (
+        "chamber_volume_l",
+        Range::open_low(
+            0.0,
+            20.0,
+            "V_max: chamber volume, piston released; more than piston area × max stroke",
+        ),
+    ),
+    (
+        "hysteresis_kpa",
+        Range::closed(
+            0.0,
+            300.0,
+            "H: seal-friction band between release and supply; 0 is the thesis's model",
+        ),
+    ),
 ];
 
 /// A parameter set that is not physical. Displays as one line naming the key.
@@ -153,17 +176,16 @@ impl ModelParams {
 
     /// Parses `KEY=VALUE` and sets it.
     pub fn set_assignment(&mut self, assignment: &str) -> Result<(), ParamError> {
-        let (key, text) = assignment
-            .split_once('=')
-            .ok_or_else(|| ParamError::UnknownKey(assignment.to_string()))?;
+        let (key, text) =
+            assignment.split_once('=').ok_or_else(|| ParamError::UnknownKey(assignment.to_string()))?;
         let key = key.trim();
         if self.get(key).is_none() {
             return Err(ParamError::UnknownKey(key.to_string()));
         }
-        let value: f64 = text.trim().parse().map_err(|_| ParamError::NotANumber {
-            key: key.to_string(),
-            text: text.trim().to_string(),
-        })?;
+        let value: f64 = text
+            .trim()
+            .parse()
+            .map_err(|_| ParamError::NotANumber { key: key.to_string(), text: text.trim().to_string() })?;
         self.set(key, value)
     }
 
@@ -177,10 +199,24 @@ impl ModelParams {
             };
         }
         table!(
-            gamma, gas_constant_j_per_kg_k, temperature_k, atmosphere_kpa, discharge_coefficient,
-            laminar_ratio, nozzle1_area_mm2, nozzle2_area_mm2, pipe_diameter_mm, pipe_length_m,
-            piston_area_cm2, threshold_kpa, contact_kpa, free_stroke_mm, max_stroke_mm,
-            brake_stiffness_kn_per_m, chamber_volume_l, hysteresis_kpa
+            gamma,
+            gas_constant_j_per_kg_k,
+            temperature_k,
+            atmosphere_kpa,
+            discharge_coefficient,
+            laminar_ratio,
+            nozzle1_area_mm2,
+            nozzle2_area_mm2,
+            pipe_diameter_mm,
+            pipe_length_m,
+            piston_area_cm2,
+            threshold_kpa,
+            contact_kpa,
+            free_stroke_mm,
+            max_stroke_mm,
+            brake_stiffness_kn_per_m,
+            chamber_volume_l,
+            hysteresis_kpa
         )
     }
 
@@ -194,10 +230,24 @@ impl ModelParams {
             };
         }
         table!(
-            gamma, gas_constant_j_per_kg_k, temperature_k, atmosphere_kpa, discharge_coefficient,
-            laminar_ratio, nozzle1_area_mm2, nozzle2_area_mm2, pipe_diameter_mm, pipe_length_m,
-            piston_area_cm2, threshold_kpa, contact_kpa, free_stroke_mm, max_stroke_mm,
-            brake_stiffness_kn_per_m, chamber_volume_l, hysteresis_kpa
+            gamma,
+            gas_constant_j_per_kg_k,
+            temperature_k,
+            atmosphere_kpa,
+            discharge_coefficient,
+            laminar_ratio,
+            nozzle1_area_mm2,
+            nozzle2_area_mm2,
+            pipe_diameter_mm,
+            pipe_length_m,
+            piston_area_cm2,
+            threshold_kpa,
+            contact_kpa,
+            free_stroke_mm,
+            max_stroke_mm,
+            brake_stiffness_kn_per_m,
+            chamber_volume_l,
+            hysteresis_kpa
         )
     }
 
@@ -294,9 +344,7 @@ impl Derived {
             c_lam: 0.0,
             k_n1: p.discharge_coefficient * p.nozzle1_area_mm2 * 1e-6,
             k_n2: p.discharge_coefficient * p.nozzle2_area_mm2 * 1e-6,
-            c_pipe: std::f64::consts::FRAC_PI_4
-                * (p.pipe_diameter_mm * 1e-3).powi(2)
-                * p.pipe_length_m
+            c_pipe: std::f64::consts::FRAC_PI_4 * (p.pipe_diameter_mm * 1e-3).powi(2) * p.pipe_length_m
                 / (g * rt),
             area_piston_m2: p.piston_area_cm2 * 1e-4,
             v_max_m3: p.chamber_volume_l * 1e-3,

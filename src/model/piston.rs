@@ -21,11 +21,7 @@ pub fn x_release(d: &Derived, pg_pa: f64) -> (f64, f64) {
     }
     // Pads in contact: spring against spring plus foundation brake.
     let x2 = (d.f_kpl_n - f_a + d.k_fb * d.x_ct_m) / (d.k_p + d.k_fb);
-    if x2 >= d.x_max_m {
-        (d.x_max_m, 0.0)
-    } else {
-        (x2, d.area_piston_m2 / (d.k_p + d.k_fb))
-    }
+    if x2 >= d.x_max_m { (d.x_max_m, 0.0) } else { (x2, d.area_piston_m2 / (d.k_p + d.k_fb)) }
 }
 
 /// The play operator: x ← clamp(x, x_rel(pg), x_rel(pg − H)).

@@ -26,14 +26,24 @@ pub struct Scenario {
 /// MODEL.md "Time base and scenarios".
 pub const SCENARIOS: &[Scenario] = &[
     Scenario { name: "full-release", breakpoints: &[(0.0, 850.0), (0.5, 50.0)], end_s: 5.0, change: None },
-    Scenario { name: "partial-release", breakpoints: &[(0.0, 850.0), (0.5, 350.0)], end_s: 5.0, change: None },
+    Scenario {
+        name: "partial-release",
+        breakpoints: &[(0.0, 850.0), (0.5, 350.0)],
+        end_s: 5.0,
+        change: None,
+    },
     Scenario {
         name: "full-cycle",
         breakpoints: &[(0.0, 850.0), (0.5, 50.0), (6.0, 600.0)],
         end_s: 12.0,
         change: None,
     },
-    Scenario { name: "two-step", breakpoints: &[(0.0, 850.0), (0.5, 550.0), (4.0, 50.0)], end_s: 8.0, change: None },
+    Scenario {
+        name: "two-step",
+        breakpoints: &[(0.0, 850.0), (0.5, 550.0), (4.0, 50.0)],
+        end_s: 8.0,
+        change: None,
+    },
     Scenario {
         name: "partial-cycle",
         breakpoints: &[(0.0, 850.0), (0.5, 550.0), (4.0, 850.0)],
@@ -120,7 +130,10 @@ impl Profile {
             }
             let fields: Vec<&str> = line.split(',').map(str::trim).collect();
             if fields.len() != 2 {
-                return Err(bad(line_no, format!("expected 2 fields `t_s,p_epb_kpa`, found {}", fields.len())));
+                return Err(bad(
+                    line_no,
+                    format!("expected 2 fields `t_s,p_epb_kpa`, found {}", fields.len()),
+                ));
             }
             let (t, p) = match (fields[0].parse::<f64>(), fields[1].parse::<f64>()) {
                 (Ok(t), Ok(p)) => (t, p),
@@ -133,10 +146,10 @@ impl Profile {
             if !p.is_finite() || !(-100.0..=2000.0).contains(&p) {
                 return Err(bad(line_no, format!("EPB pressure {p} kPa is outside [-100, 2000] kPa gauge")));
             }
-            if let Some(&(t_prev, _)) = breakpoints.last() {
-                if t <= t_prev {
-                    return Err(bad(line_no, format!("time {t} s does not increase (previous {t_prev} s)")));
-                }
+            if let Some(&(t_prev, _)) = breakpoints.last()
+                && t <= t_prev
+            {
+                return Err(bad(line_no, format!("time {t} s does not increase (previous {t_prev} s)")));
             }
             breakpoints.push((t, p));
         }

@@ -1,0 +1,375 @@
+//! Configuration (SPEC.md "Configuration"): TOML read with the `config`
+//! crate, the file plus `EPB_ESTIMATOR__SECTION__KEY` environment
+//! overrides, validated into one-line errors that name the file and key.
+//!
+//! Without `--config` the bundled default (config/epb-estimator.toml with
+//! dbc/epb-estimator.dbc, both compiled into the binary) is used, so every
+//! command works from any folder.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::model::{ModelParams, ParamError};
+
+/// The bundled configuration and DBC, as shipped in the repository.
+pub const BUNDLED_CONFIG: &str = include_str!("../config/epb-estimator.toml");
+pub const BUNDLED_DBC: &str = include_str!("../dbc/epb-estimator.dbc");
+/// How the bundled files are named in messages and `check-config`.
+pub const BUNDLED_CONFIG_NAME: &str = "<bundled>/config/epb-estimator.toml";
+pub const BUNDLED_DBC_NAME: &str = "<bundled>/dbc/epb-estimator.dbc";
+
+/// A configuration problem: one line naming the file and the key.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{file}: cannot read: {reason}")]
+    Unreadable { file: String, reason: String },
+    #[error("{file}: {reason}")]
+    Invalid { file: String, reason: String },
+    #[error("{file}: [{section}] {source}")]
+    Model { file: String, section: String, source: ParamError },
+}
+
+impl ConfigError {
+    pub fn is_unreadable(&self) -> bool {
+        matches!(self, ConfigError::Unreadable { .. })
+    }
+}
+
+/// `[can]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CanSection {
+    /// SocketCAN interface for `run`.
+    pub interface: String,
+    /// DBC files, merged; relative paths are relative to the config file.
+    pub dbc: Vec<PathBuf>,
+}
+
+impl Default for CanSection {
+    fn default() -> Self {
+        CanSection { interface: "can0".into(), dbc: vec![PathBuf::from("../dbc/epb-estimator.dbc")] }
+    }
+}
+
+/// `[rt]`: the loop thread.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtSection {
+    pub period_us: u32,
+    /// SCHED_FIFO priority 1–99; 0 runs under the normal scheduler.
+    pub priority: i32,
+    /// CPU to pin the loop thread to.
+    pub cpu: Option<usize>,
+    pub lock_memory: bool,
+}
+
+impl Default for RtSection {
+    fn default() -> Self {
+        RtSection { period_us: 1000, priority: 80, cpu: None, lock_memory: true }
+    }
+}
+
+/// How a channel's input frame is recognised.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum InputMatch {
+    /// The full 29- or 11-bit identifier of the DBC message.
+    Id,
+    /// The J1939 PGN only: priority and source address ignored, unless
+    /// `input_source_address` names one.
+    Pgn,
+}
+
+/// One `[[channels]]` entry: one brake circuit.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChannelSection {
+    pub name: String,
+    #[serde(default = "default_input_message")]
+    pub input_message: String,
+    #[serde(default = "default_input_signal")]
+    pub input_signal: String,
+    #[serde(default = "default_match")]
+    pub input_match: InputMatch,
+    /// With `input_match = "pgn"`: accept only this J1939 source address.
+    pub input_source_address: Option<u8>,
+    #[serde(default = "default_pressure_message")]
+    pub pressure_message: String,
+    #[serde(default = "default_mechanics_message")]
+    pub mechanics_message: String,
+    #[serde(default = "default_health_message")]
+    pub health_message: String,
+    /// Rewrites the J1939 source address (low byte) of this channel's
+    /// output IDs, so that several channels can share the DBC's messages.
+    pub output_source_address: Option<u8>,
+    /// Output periods; default: the DBC's GenMsgCycleTime.
+    pub pressure_period_ms: Option<u32>,
+    pub mechanics_period_ms: Option<u32>,
+    pub health_period_ms: Option<u32>,
+    #[serde(default = "default_stale")]
+    pub stale_after_ms: u32,
+    #[serde(default = "default_lost")]
+    pub lost_after_ms: u32,
+    /// Valid input range, gauge kPa; outside it the input is InputInvalid.
+    #[serde(default = "default_valid_min")]
+    pub valid_min_kpa: f64,
+    #[serde(default = "default_valid_max")]
+    pub valid_max_kpa: f64,
+    /// Model keys that override `[model]` for this channel.
+    #[serde(default)]
+    pub model: BTreeMap<String, f64>,
+}
+
+fn default_input_message() -> String {
+    "EPB_Status".into()
+}
+fn default_input_signal() -> String {
+    "EPB_DeliveryPressure".into()
+}
+fn default_match() -> InputMatch {
+    InputMatch::Id
+}
+fn default_pressure_message() -> String {
+    "EPBE_Pressure".into()
+}
+fn default_mechanics_message() -> String {
+    "EPBE_Mechanics".into()
+}
+fn default_health_message() -> String {
+    "EPBE_Health".into()
+}
+fn default_stale() -> u32 {
+    100
+}
+fn default_lost() -> u32 {
+    1000
+}
+fn default_valid_min() -> f64 {
+    -50.0
+}
+fn default_valid_max() -> f64 {
+    1600.0
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawConfig {
+    #[serde(default)]
+    can: CanSection,
+    #[serde(default)]
+    rt: RtSection,
+    #[serde(default)]
+    model: ModelParams,
+    #[serde(default)]
+    channels: Vec<ChannelSection>,
+}
+
+/// A channel with its model parameters resolved and validated.
+#[derive(Clone, Debug)]
+pub struct Channel {
+    pub section: ChannelSection,
+    pub model: ModelParams,
+}
+
+/// Where the DBC text comes from: a file, or the bundled copy.
+#[derive(Clone, Debug)]
+pub enum DbcSource {
+    File(PathBuf),
+    Bundled,
+}
+
+impl DbcSource {
+    pub fn name(&self) -> String {
+        match self {
+            DbcSource::File(p) => p.display().to_string(),
+            DbcSource::Bundled => BUNDLED_DBC_NAME.to_string(),
+        }
+    }
+}
+
+/// The validated configuration.
+#[derive(Clone, Debug)]
+pub struct Config {
+    /// The file it came from, for messages.
+    pub origin: String,
+    pub can: CanSection,
+    pub dbc: Vec<DbcSource>,
+    pub rt: RtSection,
+    pub model: ModelParams,
+    pub channels: Vec<Channel>,
+}
+
+impl Config {
+    /// Loads `path`, or the bundled default when `None`, with environment
+    /// overrides from `EPB_ESTIMATOR__…`.
+    pub fn load(path: Option<&Path>) -> Result<Config, ConfigError> {
+        Config::load_with_env(path, std::env::vars())
+    }
+
+    /// As [`Config::load`] with an explicit environment (for tests).
+    pub fn load_with_env(
+        path: Option<&Path>,
+        env: impl IntoIterator<Item = (String, String)>,
+    ) -> Result<Config, ConfigError> {
+        let (origin, text, base) = match path {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| ConfigError::Unreadable {
+                    file: p.display().to_string(),
+                    reason: e.to_string(),
+                })?;
+                let base = p.parent().map(Path::to_path_buf).unwrap_or_default();
+                (p.display().to_string(), text, Some(base))
+            }
+            None => (BUNDLED_CONFIG_NAME.to_string(), BUNDLED_CONFIG.to_string(), None),
+        };
+        let env: config::Map<String, String> =
+            env.into_iter().filter(|(k, _)| k.starts_with("EPB_ESTIMATOR__")).collect();
+        let invalid = |reason: String| ConfigError::Invalid { file: origin.clone(), reason };
+        let raw: RawConfig = config::Config::builder()
+            .add_source(config::File::from_str(&text, config::FileFormat::Toml))
+            .add_source(
+                config::Environment::with_prefix("EPB_ESTIMATOR")
+                    .prefix_separator("__")
+                    .separator("__")
+                    .try_parsing(true)
+                    .source(Some(env)),
+            )
+            .build()
+            .and_then(|c| c.try_deserialize())
+            .map_err(|e| invalid(one_line(&e.to_string())))?;
+        Config::resolve(origin, raw, base)
+    }
+
+    fn resolve(origin: String, raw: RawConfig, base: Option<PathBuf>) -> Result<Config, ConfigError> {
+        let invalid = |reason: String| ConfigError::Invalid { file: origin.clone(), reason };
+        raw.model.validate().map_err(|source| ConfigError::Model {
+            file: origin.clone(),
+            section: "model".into(),
+            source,
+        })?;
+        if !(100..=100_000).contains(&raw.rt.period_us) {
+            return Err(invalid(format!("[rt] period_us = {} is outside [100, 100000]", raw.rt.period_us)));
+        }
+        if !(0..=99).contains(&raw.rt.priority) {
+            return Err(invalid(format!("[rt] priority = {} is outside [0, 99]", raw.rt.priority)));
+        }
+        if raw.can.dbc.is_empty() {
+            return Err(invalid("[can] dbc lists no DBC file".into()));
+        }
+        if raw.channels.is_empty() {
+            return Err(invalid("no [[channels]]: configure at least one channel".into()));
+        }
+        let mut channels = Vec::with_capacity(raw.channels.len());
+        for (i, section) in raw.channels.into_iter().enumerate() {
+            let at = format!("channels[{i}] ({})", section.name);
+            if section.name.trim().is_empty() {
+                return Err(invalid(format!("channels[{i}].name is empty")));
+            }
+            if channels.iter().any(|c: &Channel| c.section.name == section.name) {
+                return Err(invalid(format!("{at}: name `{}` is used twice", section.name)));
+            }
+            if section.stale_after_ms == 0 || section.lost_after_ms <= section.stale_after_ms {
+                return Err(invalid(format!(
+                    "{at}: stale_after_ms = {} must be > 0 and below lost_after_ms = {}",
+                    section.stale_after_ms, section.lost_after_ms
+                )));
+            }
+            if section.valid_min_kpa.partial_cmp(&section.valid_max_kpa) != Some(std::cmp::Ordering::Less) {
+                return Err(invalid(format!(
+                    "{at}: valid_min_kpa = {} must be below valid_max_kpa = {}",
+                    section.valid_min_kpa, section.valid_max_kpa
+                )));
+            }
+            if section.input_source_address.is_some() && section.input_match != InputMatch::Pgn {
+                return Err(invalid(format!("{at}: input_source_address needs input_match = \"pgn\"")));
+            }
+            for (what, p) in [
+                ("pressure_period_ms", section.pressure_period_ms),
+                ("mechanics_period_ms", section.mechanics_period_ms),
+                ("health_period_ms", section.health_period_ms),
+            ] {
+                if p == Some(0) {
+                    return Err(invalid(format!("{at}: {what} must be at least 1")));
+                }
+            }
+            let mut model = raw.model.clone();
+            for (key, value) in &section.model {
+                model.set(key, *value).map_err(|source| ConfigError::Model {
+                    file: origin.clone(),
+                    section: format!("channels.model of {at}"),
+                    source,
+                })?;
+            }
+            model.validate().map_err(|source| ConfigError::Model {
+                file: origin.clone(),
+                section: format!("channels.model of {at}"),
+                source,
+            })?;
+            channels.push(Channel { section, model });
+        }
+        let dbc = match base {
+            Some(base) => raw
+                .can
+                .dbc
+                .iter()
+                .map(|p| DbcSource::File(if p.is_absolute() { p.clone() } else { base.join(p) }))
+                .collect(),
+            None => vec![DbcSource::Bundled],
+        };
+        Ok(Config { origin, can: raw.can, dbc, rt: raw.rt, model: raw.model, channels })
+    }
+}
+
+/// The `config` crate's messages may span lines; the edge wants one.
+fn one_line(s: &str) -> String {
+    s.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn load_str(text: &str, env: &[(&str, &str)]) -> Result<Config, ConfigError> {
+        let dir = std::env::temp_dir().join(format!("epb-cfg-{}-{}", std::process::id(), text.len()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("c.toml");
+        std::fs::write(&path, text).unwrap();
+        let env = env.iter().map(|(k, v)| (k.to_string(), v.to_string()));
+        Config::load_with_env(Some(&path), env)
+    }
+
+    #[test]
+    fn bundled_config_loads() {
+        let c = Config::load_with_env(None, std::iter::empty()).unwrap();
+        assert_eq!(c.channels.len(), 1);
+        assert_eq!(c.rt.period_us, 1000);
+        assert_eq!(c.model, ModelParams::default());
+    }
+
+    #[test]
+    fn environment_overrides_the_file() {
+        let c = load_str(
+            "[[channels]]\nname = \"a\"\n",
+            &[("EPB_ESTIMATOR__MODEL__PIPE_LENGTH_M", "10"), ("EPB_ESTIMATOR__RT__PRIORITY", "50")],
+        )
+        .unwrap();
+        assert_eq!(c.model.pipe_length_m, 10.0);
+        assert_eq!(c.rt.priority, 50);
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let e = load_str("[model]\ncontact_kpa = 600\n[[channels]]\nname = \"a\"\n", &[]).unwrap_err();
+        assert!(e.to_string().contains("contact_kpa"), "{e}");
+        let e = load_str("[model]\npipe_lenght_m = 6\n[[channels]]\nname = \"a\"\n", &[]).unwrap_err();
+        assert!(e.to_string().contains("pipe_lenght_m"), "{e}");
+        let e = load_str("[[channels]]\nname = \"a\"\n[channels.model]\nnozzle1_area_mm2 = -1\n", &[])
+            .unwrap_err();
+        assert!(e.to_string().contains("nozzle1_area_mm2") && e.to_string().contains("channels"), "{e}");
+        let e = load_str("[[channels]]\nname = \"a\"\nstale_after_ms = 2000\n", &[]).unwrap_err();
+        assert!(e.to_string().contains("stale_after_ms"), "{e}");
+        assert!(!e.to_string().contains('\n'));
+    }
+}

@@ -1,0 +1,38 @@
+//! The trace CSV of SPEC.md, shared by `simulate` and `replay`:
+//! `channel,t_s,p_epb_kpa,p_pipe_kpa,p_chamber_kpa,stroke_mm,clamp_force_n,phase`.
+
+use std::io::Write;
+
+use crate::model::Estimate;
+
+pub const HEADER: &str = "channel,t_s,p_epb_kpa,p_pipe_kpa,p_chamber_kpa,stroke_mm,clamp_force_n,phase";
+
+/// Writes one row. Fixed decimals, so that the same run always gives the
+/// same bytes: 1 ms (a tick), 1 Pa, 0.1 µm and 0.1 N, below every resolution
+/// that CAN carries.
+pub fn write_row(
+    out: &mut impl Write,
+    channel: &str,
+    t_s: f64,
+    p_epb_kpa: f64,
+    e: &Estimate,
+) -> std::io::Result<()> {
+    writeln!(
+        out,
+        "{channel},{t_s:.3},{p_epb_kpa:.3},{:.3},{:.3},{:.4},{:.1},{}",
+        e.p_pipe_kpa,
+        e.p_chamber_kpa,
+        e.stroke_mm,
+        e.clamp_force_n,
+        e.phase.name()
+    )
+}
+
+/// Opens `path` for writing, `-` meaning standard output.
+pub fn create(path: &std::path::Path) -> std::io::Result<Box<dyn Write>> {
+    if path.as_os_str() == "-" {
+        Ok(Box::new(std::io::BufWriter::new(std::io::stdout().lock())))
+    } else {
+        Ok(Box::new(std::io::BufWriter::new(std::fs::File::create(path)?)))
+    }
+}
