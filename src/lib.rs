@@ -8,6 +8,7 @@
 //! - [`service`]: wires configuration, CAN and the loop into `run`,
 //!   `replay`, `simulate`, `latency` and `calibrate`.
 
+pub mod calibrate;
 pub mod can;
 pub mod config;
 pub mod error;

@@ -1,5 +1,7 @@
 //! The service: wires configuration, CAN and the loop into the commands.
 
+pub mod latency;
+pub mod notify;
 pub mod plot;
 pub mod simulate;
 pub mod trace;

@@ -1,0 +1,1 @@
+//! Calibration: fit model parameters to measured chamber pressure (issue 5).

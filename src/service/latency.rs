@@ -1,0 +1,1 @@
+//! `latency`: the real loop on synthetic input, reported like cyclictest (issue 4).

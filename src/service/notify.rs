@@ -1,0 +1,1 @@
+//! systemd notification: READY, WATCHDOG, STOPPING over NOTIFY_SOCKET (issue 4).
