@@ -1,0 +1,23 @@
+# shellcheck shell=sh disable=SC3028
+# The daemon started while vcan0 does not exist yet waits for it: it must
+# stay up and send within 1 s of the link coming up.
+need_daemon
+vcan_del || fail "ip link del failed"
+daemon_start
+sleep 1.5
+daemon_alive || fail "the daemon exited while $HIL_IF was missing: $(tail -n1 "$HIL_OUT/daemon.log")"
+vcan_add || fail "ip link add failed"
+t_up=$EPOCHREALTIME
+CAP_SETTLE=0.05 capture_start "$HIL_OUT/capture.log" || fail "candump did not start"
+c=$CAP_PID
+wait_frames "$HIL_OUT/capture.log" 1 3
+sleep 0.5
+daemon_stop TERM
+capture_stop "$c"
+[ "$STOP_RC" = 0 ] || fail "exit status $STOP_RC after SIGTERM"
+first=$(awk '/^\(/ {print substr($1, 2, length($1) - 2); exit}' "$HIL_OUT/capture.log")
+[ -n "$first" ] || fail "no frames after $HIL_IF appeared"
+gap=$(ms_between "$t_up" "$first")
+meta resume_ms "$gap"
+awk -v g="$gap" 'BEGIN{exit !(g <= 1000)}' || fail "first frame $gap ms after the link came up (limit 1000 ms)"
+pass "first frame $gap ms after $HIL_IF appeared"

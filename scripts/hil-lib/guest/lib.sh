@@ -1,0 +1,144 @@
+# shellcheck shell=sh
+# Helpers for the scripts/hil cases, sourced before each case file.  Plain
+# busybox sh (also runs under bash for --native).  Environment:
+#   HIL_IF     the vcan interface (vcan0)
+#   HIL_OUT    this case's folder; every file in it comes back to the host
+#              as target/hil-results/CASE/FILE
+#   HIL_INPUT  the input logs made by scripts/hil-lib/gen-inputs
+#   EPB        the epb-estimator binary; HIL_CONFIG its --config ("" = bundled)
+#   HIL_CASE   the case's name
+#   HIL_IP     iproute2's ip, by full path
+# A case exits 0 (pass), 77 (skip) or anything else (fail); a line
+# `RESULT: text` in its output becomes the detail of its result line.
+# shellcheck disable=SC3028  # EPOCHREALTIME: busybox ash and bash have it
+
+SKIP=77
+
+say() { echo "$*"; }
+pass() { echo "RESULT: $*"; exit 0; }
+fail() { echo "RESULT: $*"; exit 1; }
+skip() { echo "RESULT: SKIP: $*"; exit $SKIP; }
+
+# Microseconds since the epoch.  busybox ash and bash both keep
+# $EPOCHREALTIME (sec.usec, gettimeofday); busybox's `date` has no %N and
+# /proc/uptime only 10 ms.  Reading the variable costs no fork, so time
+# stamps taken as `t=$EPOCHREALTIME` around a command measure only that.
+us_of() { # us_of SEC.USEC -> microseconds
+  echo "${1%[.,]*}${1#*[.,]}"
+}
+now_us() { us_of "$EPOCHREALTIME"; }
+ms_between() { # ms_between T0 T1 (both sec.usec) -> milliseconds, 1 decimal
+  awk -v a="$1" -v b="$2" 'BEGIN{printf "%.1f", (b - a) * 1000}'
+}
+
+# Background processes are recorded so that run-cases can end exactly
+# those (and no others) if the case dies half way.
+track() { echo "$1" >>"$HIL_OUT/.pids"; }
+
+# capture_start FILE [FILTER]: candump -L on $HIL_IF (FILTER as candump's
+# `id:mask`, e.g. 80000000:80000000 for extended frames only); sets CAP_PID.
+capture_start() {
+  _f=$1
+  _spec=$HIL_IF${2:+,$2}
+  candump -L "$_spec" >"$_f" 2>"$_f.err" &
+  CAP_PID=$!
+  track "$CAP_PID"
+  sleep "${CAP_SETTLE:-0.3}"
+  kill -0 "$CAP_PID" 2>/dev/null || { say "candump $_spec failed: $(cat "$_f.err")"; return 1; }
+  [ -s "$_f.err" ] || rm -f "$_f.err"
+}
+capture_stop() { # capture_stop PID: candump flushes and exits on SIGTERM
+  kill "$1" 2>/dev/null
+  wait "$1" 2>/dev/null
+  return 0
+}
+
+# play LOG [canplayer options]: replay a candump -L log on $HIL_IF,
+# whatever interface name the log carries, with its own timing.
+# (In the background use canplayer itself, so that $! is canplayer's pid.)
+log_iface() { awk '/^\(/ {print $2; exit}' "$1"; }
+play() {
+  _log=$1
+  shift
+  canplayer "$@" -I "$_log" "$HIL_IF=$(log_iface "$_log")"
+}
+
+# Frame helpers on candump -L text: `(sec.usec) iface ID#DATA`.
+frames() { grep -c '^(' "$1" 2>/dev/null || true; }
+ids_of() { awk '/^\(/ {split($3, a, "#"); print a[1]}' "$@" | sort -u; }
+# foreign CAPTURE INPUT...: the lines of CAPTURE whose ID is in no INPUT
+# (with the inputs of a case, that is what the daemon sent)
+foreign() {
+  _cap=$1
+  shift
+  awk -v cap="$_cap" 'FILENAME != cap {split($3, a, "#"); seen[a[1]] = 1; next}
+    /^\(/ {split($3, a, "#"); if (!(a[1] in seen)) print}' "$@" "$_cap"
+}
+# own CAPTURE INPUT...: the lines of CAPTURE whose ID is in an INPUT
+own() {
+  _cap=$1
+  shift
+  awk -v cap="$_cap" 'FILENAME != cap {split($3, a, "#"); seen[a[1]] = 1; next}
+    /^\(/ {split($3, a, "#"); if (a[1] in seen) print}' "$@" "$_cap"
+}
+# wait_frames FILE N SECONDS: until FILE holds N frames; fails on time-out
+wait_frames() {
+  _n=0
+  while [ "$_n" -lt $(($3 * 10)) ]; do
+    [ "$(frames "$1")" -ge "$2" ] && return 0
+    sleep 0.1
+    _n=$((_n + 1))
+  done
+  return 1
+}
+# wait_foreign FILE SECONDS INPUT...: until FILE holds a frame that is in
+# no INPUT (the daemon is sending)
+wait_foreign() {
+  _file=$1 _secs=$2
+  shift 2
+  _n=0
+  while [ "$_n" -lt $((_secs * 10)) ]; do
+    [ -n "$(foreign "$_file" "$@" | head -n1)" ] && return 0
+    sleep 0.1
+    _n=$((_n + 1))
+  done
+  return 1
+}
+
+# The daemon.
+need_daemon() {
+  [ -x "$EPB" ] || skip "no daemon binary ($EPB)"
+  # a stub main() exits 0 on anything: insist on the option we use
+  "$EPB" run --help 2>&1 | grep -q -- --interface ||
+    skip "'epb-estimator run --help' names no --interface: the daemon is not there yet"
+}
+# daemon_start [ARGS...]: `epb-estimator run --interface $HIL_IF [--config]
+# ARGS` in the background, output in $HIL_OUT/daemon.log; sets DAEMON_PID
+daemon_start() {
+  if [ -n "${HIL_CONFIG:-}" ]; then set -- --config "$HIL_CONFIG" "$@"; fi
+  echo "+ epb-estimator run --interface $HIL_IF $*" >>"$HIL_OUT/daemon.log"
+  "$EPB" run --interface "$HIL_IF" "$@" >>"$HIL_OUT/daemon.log" 2>&1 &
+  DAEMON_PID=$!
+  track "$DAEMON_PID"
+}
+daemon_alive() { kill -0 "$DAEMON_PID" 2>/dev/null; }
+# daemon_stop [SIGNAL]: signal, wait; sets STOP_RC and STOP_MS (from the
+# kill to the end of wait, no fork in between)
+daemon_stop() {
+  _t0=$EPOCHREALTIME
+  kill -"${1:-TERM}" "$DAEMON_PID"
+  wait "$DAEMON_PID"
+  STOP_RC=$?
+  _t1=$EPOCHREALTIME
+  STOP_MS=$(ms_between "$_t0" "$_t1")
+  echo "+ stopped by SIG${1:-TERM}: status $STOP_RC after $STOP_MS ms" >>"$HIL_OUT/daemon.log"
+}
+
+# The interface.
+# iproute2's ip by its full path ($HIL_IP): busybox sh prefers its applets
+vcan_del() { "$HIL_IP" link del "$HIL_IF"; }
+vcan_add() { "$HIL_IP" link add dev "$HIL_IF" type vcan && "$HIL_IP" link set up "$HIL_IF"; }
+tx_packets() { cat "/sys/class/net/$HIL_IF/statistics/tx_packets"; }
+
+# A key=value line for the host side ($HIL_OUT/meta.txt).
+meta() { echo "$1=$2" >>"$HIL_OUT/meta.txt"; }
