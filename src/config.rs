@@ -27,6 +27,9 @@ pub enum ConfigError {
     Unreadable { file: String, reason: String },
     #[error("{file}: {reason}")]
     Invalid { file: String, reason: String },
+    /// A message that already names its file (the DBC codec's).
+    #[error("{0}")]
+    Named(String),
     #[error("{file}: [{section}] {source}")]
     Model { file: String, section: String, source: ParamError },
 }

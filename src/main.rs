@@ -43,6 +43,33 @@ enum Command {
         #[arg(long)]
         plot: Option<PathBuf>,
     },
+    /// The estimator on a candump -L log, in virtual time, as fast as it can.
+    Replay {
+        /// Configuration file (default: the bundled one).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// candump -L log to replay (default: the bundled demo log).
+        input: Option<PathBuf>,
+        /// Write the estimator's frames here as a candump -L log (`-`: stdout).
+        #[arg(short = 'o', long = "output")]
+        output: Option<PathBuf>,
+        /// Write the trace CSV here (`-`: standard output).
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Write an SVG plot of the first channel here.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// Report residuals against a measured pressure, MESSAGE.SIGNAL
+        /// (e.g. EPB_TestRig.TR_ChamberPressure).
+        #[arg(long, value_name = "MESSAGE.SIGNAL")]
+        measured: Option<String>,
+    },
+    /// Load the configuration and DBC, print the resolved plan.
+    CheckConfig {
+        /// Configuration file (default: the bundled one).
+        #[arg(long)]
+        config: Option<PathBuf>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -75,5 +102,10 @@ fn dispatch(command: Command) -> Result<(), CliError> {
                 plot,
             })
         }
+        Command::Replay { config, input, output, csv, plot, measured } => {
+            let args = service::replay::ReplayArgs { config, input, output, csv, plot, measured };
+            service::replay::run(&args).map(|_| ())
+        }
+        Command::CheckConfig { config } => service::check_config(config.as_deref()),
     }
 }

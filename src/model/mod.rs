@@ -60,10 +60,15 @@ const SUBSTEPS_PER_TAU: f64 = 128.0;
 /// The substep count for a parameter set: τ/128 per substep, within
 /// [MIN_SUBSTEPS, MAX_SUBSTEPS].
 pub fn substeps_for(d: &Derived) -> u32 {
+    substeps_for_tick(d, TICK_S)
+}
+
+/// As [`substeps_for`] for a tick of `tick_s` seconds.
+pub fn substeps_for_tick(d: &Derived, tick_s: f64) -> u32 {
     let tau_pipe = d.c_pipe / ((d.k_n1 + d.k_n2) * d.c_ch);
     let c_chamber_min = (d.v_max_m3 - d.area_piston_m2 * d.x_max_m) / (d.gamma * d.rt);
     let tau_chamber = c_chamber_min / (d.k_n2 * d.c_ch);
-    let n = (SUBSTEPS_PER_TAU * TICK_S / tau_pipe.min(tau_chamber)).ceil();
+    let n = (SUBSTEPS_PER_TAU * tick_s / tau_pipe.min(tau_chamber)).ceil();
     (n as u32).clamp(MIN_SUBSTEPS, MAX_SUBSTEPS)
 }
 
@@ -97,14 +102,23 @@ pub struct Model {
     d: Derived,
     params: ModelParams,
     substeps: u32,
+    tick_s: f64,
     h_s: f64,
 }
 
 impl Model {
     /// Validates `params` and compiles them for ticks of [`TICK_S`].
     pub fn new(params: &ModelParams) -> Result<Model, ParamError> {
+        Model::with_tick(params, TICK_S)
+    }
+
+    /// As [`Model::new`] for another tick length (`[rt] period_us`).
+    pub fn with_tick(params: &ModelParams, tick_s: f64) -> Result<Model, ParamError> {
         params.validate()?;
-        Model::with_substeps(params, substeps_for(&Derived::new(params)))
+        let mut m = Model::with_substeps(params, substeps_for_tick(&Derived::new(params), tick_s))?;
+        m.tick_s = tick_s;
+        m.h_s = tick_s / f64::from(m.substeps);
+        Ok(m)
     }
 
     /// As [`Model::new`] with another substep count (for the accuracy study
@@ -116,8 +130,14 @@ impl Model {
             d: Derived::new(params),
             params: params.clone(),
             substeps,
+            tick_s: TICK_S,
             h_s: TICK_S / f64::from(substeps),
         })
+    }
+
+    /// The model time one tick advances (s).
+    pub fn tick_s(&self) -> f64 {
+        self.tick_s
     }
 
     /// Substeps per tick for this parameter set.
@@ -140,7 +160,7 @@ impl Model {
         State { p_pipe_pa: p, p_chamber_pa: p, x_m: x_release(&self.d, p - self.d.p_atm_pa).0 }
     }
 
-    /// Advances `s` by one tick (1 ms) with the EPB pressure `p_epb_kpa`
+    /// Advances `s` by one tick (1 ms unless built [`Model::with_tick`]) with the EPB pressure `p_epb_kpa`
     /// (gauge) held over it. Fixed cost, no allocation.
     #[inline]
     pub fn tick(&self, s: &mut State, p_epb_kpa: f64) {

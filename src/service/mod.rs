@@ -2,7 +2,9 @@
 
 pub mod latency;
 pub mod notify;
+pub mod engine;
 pub mod plot;
+pub mod replay;
 pub mod simulate;
 pub mod trace;
 
@@ -13,4 +15,28 @@ use crate::error::CliError;
 /// 78 for one that is wrong.
 pub fn config_error(e: ConfigError) -> CliError {
     if e.is_unreadable() { CliError::no_input(e.to_string()) } else { CliError::config(e.to_string()) }
+}
+
+/// A progress bar on standard error for long inputs, when it is a terminal.
+pub fn progress_bar(len: u64, name: &str) -> Option<indicatif::ProgressBar> {
+    use std::io::IsTerminal;
+    if len < 4 << 20 || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {bytes}/{total_bytes} {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_message(name.to_string());
+    Some(bar)
+}
+
+/// `check-config`: loads the configuration and DBC and prints the plan.
+pub fn check_config(path: Option<&std::path::Path>) -> Result<(), CliError> {
+    let config = crate::config::Config::load(path).map_err(config_error)?;
+    let plan = crate::can::plan::Plan::compile(&config).map_err(config_error)?;
+    print!("{}", plan.describe());
+    Ok(())
 }

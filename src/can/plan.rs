@@ -1,0 +1,379 @@
+//! The CAN plan: configuration and DBC compiled once at start into what the
+//! hot path needs per channel: how to recognise its input frame, the input
+//! signal's codec, and the output messages with their signals, IDs,
+//! periods and frame templates. `check-config` prints it.
+
+use std::fmt::Write as _;
+
+use crate::can::codec::{j1939_pgn, Database, MessagePlan, SignalPlan};
+use crate::config::{Config, ConfigError, DbcSource, InputMatch, BUNDLED_DBC, BUNDLED_DBC_NAME};
+use crate::model::{Model, ModelParams};
+
+/// The largest output frame: classic CAN.
+pub const MAX_FRAME: usize = 8;
+
+/// How one channel's input frames are recognised.
+#[derive(Clone, Debug)]
+pub struct InputRoute {
+    pub id: u32,
+    pub extended: bool,
+    pub by_pgn: bool,
+    pub source_address: Option<u8>,
+}
+
+impl InputRoute {
+    #[inline]
+    pub fn matches(&self, id: u32, extended: bool) -> bool {
+        if extended != self.extended {
+            return false;
+        }
+        if !self.by_pgn {
+            return id == self.id;
+        }
+        j1939_pgn(id) == j1939_pgn(self.id) && self.source_address.is_none_or(|sa| (id & 0xFF) as u8 == sa)
+    }
+
+    /// The kernel receive filter (id, mask) that passes these frames.
+    pub fn filter(&self) -> (u32, u32) {
+        match (self.by_pgn, self.source_address) {
+            (false, _) => (self.id, 0x1FFF_FFFF),
+            // PGN bits (and the SA when fixed); priority ignored. PDU1 PGNs
+            // leave the destination byte out too.
+            (true, sa) => {
+                let pdu1 = (self.id >> 16) & 0xFF < 240;
+                let mut mask = if pdu1 { 0x03FF_0000 } else { 0x03FF_FF00 };
+                if sa.is_some() {
+                    mask |= 0xFF;
+                }
+                (self.id & mask | sa.map_or(0, u32::from), mask)
+            }
+        }
+    }
+}
+
+/// An output message of one channel: its frame template (unused bits 1,
+/// J1939) and final ID.
+#[derive(Clone, Debug)]
+pub struct OutputMessage {
+    pub name: String,
+    pub id: u32,
+    pub extended: bool,
+    pub len: usize,
+    pub period_ticks: u32,
+    pub template: [u8; MAX_FRAME],
+    /// The 4-bit rolling counter, where the message has one.
+    pub counter: Option<SignalPlan>,
+    /// The CRC-8 SAE J1850 sits in the last byte.
+    pub has_checksum: bool,
+}
+
+/// EPBE_Pressure's signals.
+#[derive(Clone, Debug)]
+pub struct PressureSignals {
+    pub pipe: SignalPlan,
+    pub chamber: SignalPlan,
+    pub phase: SignalPlan,
+    pub status: SignalPlan,
+}
+
+/// EPBE_Mechanics' signals.
+#[derive(Clone, Debug)]
+pub struct MechanicsSignals {
+    pub stroke: SignalPlan,
+    pub clamp_force: SignalPlan,
+}
+
+/// EPBE_Health's signals.
+#[derive(Clone, Debug)]
+pub struct HealthSignals {
+    pub deadline_misses: SignalPlan,
+    pub max_latency: SignalPlan,
+    pub input_age: SignalPlan,
+    pub rejected_frames: SignalPlan,
+}
+
+/// One channel, compiled.
+#[derive(Clone, Debug)]
+pub struct ChannelPlan {
+    pub name: String,
+    pub input_message: String,
+    pub input_len: usize,
+    pub route: InputRoute,
+    pub input: SignalPlan,
+    pub valid_min_kpa: f64,
+    pub valid_max_kpa: f64,
+    pub stale_after_ticks: u64,
+    pub lost_after_ticks: u64,
+    pub params: ModelParams,
+    pub model: Model,
+    pub pressure: (OutputMessage, PressureSignals),
+    pub mechanics: (OutputMessage, MechanicsSignals),
+    /// Health carries the channel's EPBE_Health, unless it was configured
+    /// to share another channel's (same ID): then only the first sends.
+    pub health: Option<(OutputMessage, HealthSignals)>,
+}
+
+/// The whole plan: every channel, the loop period and the merged DBC.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    pub period_us: u32,
+    pub channels: Vec<ChannelPlan>,
+    pub database: Database,
+    pub dbc_names: Vec<String>,
+    pub config_origin: String,
+}
+
+fn invalid(cfg: &Config, reason: String) -> ConfigError {
+    ConfigError::Invalid { file: cfg.origin.clone(), reason }
+}
+
+/// A signal of `msg` by role: the exact name, else the one ending in `_role`.
+fn role(cfg: &Config, msg: &MessagePlan, exact: &str, suffix: &str, at: &str) -> Result<SignalPlan, ConfigError> {
+    msg.signal(exact)
+        .or_else(|| msg.signals.iter().find(|s| s.name().ends_with(suffix)))
+        .cloned()
+        .ok_or_else(|| {
+            invalid(
+                cfg,
+                format!("{at}: message {} in the DBC has no signal {exact} (or *{suffix})", msg.name),
+            )
+        })
+}
+
+impl Plan {
+    /// Loads the DBC files of `cfg` and compiles every channel.
+    pub fn compile(cfg: &Config) -> Result<Plan, ConfigError> {
+        let mut database = Database::default();
+        let mut dbc_names = Vec::new();
+        for source in &cfg.dbc {
+            let db = match source {
+                DbcSource::File(path) => Database::load_file(path),
+                DbcSource::Bundled => Database::from_str(BUNDLED_DBC, BUNDLED_DBC_NAME),
+            };
+            let db = db.map_err(|e| match &e {
+                crate::can::codec::CodecError::Read { path, err } => ConfigError::Unreadable {
+                    file: path.display().to_string(),
+                    reason: format!("cannot read the DBC file ({err}), named in [can] dbc of {}", cfg.origin),
+                },
+                _ => ConfigError::Named(e.to_string()),
+            })?;
+            database.merge(db).map_err(|e| ConfigError::Named(e.to_string()))?;
+            dbc_names.push(source.name());
+        }
+        let period_us = cfg.rt.period_us;
+        let ticks = |ms: u32| (u64::from(ms) * 1000).div_ceil(u64::from(period_us)).max(1);
+        let mut channels: Vec<ChannelPlan> = Vec::with_capacity(cfg.channels.len());
+        for (i, ch) in cfg.channels.iter().enumerate() {
+            let s = &ch.section;
+            let at = format!("channels[{i}] ({})", s.name);
+            let message = |key: &str, name: &str| {
+                database.message(name).ok_or_else(|| {
+                    invalid(cfg, format!("{at}: {key} = \"{name}\" is not a message of {}", dbc_names.join(", ")))
+                })
+            };
+            let input_msg = message("input_message", &s.input_message)?;
+            let input = input_msg.signal(&s.input_signal).cloned().ok_or_else(|| {
+                invalid(cfg, format!("{at}: input_signal = \"{}\" is not a signal of {}", s.input_signal, input_msg.name))
+            })?;
+            if s.input_match == InputMatch::Pgn && !input_msg.extended {
+                return Err(invalid(cfg, format!("{at}: input_match = \"pgn\" needs a 29-bit message, {} is 11-bit", input_msg.name)));
+            }
+            let route = InputRoute {
+                id: input_msg.id,
+                extended: input_msg.extended,
+                by_pgn: s.input_match == InputMatch::Pgn,
+                source_address: s.input_source_address,
+            };
+            let output = |key: &str, name: &str, period: Option<u32>| -> Result<OutputMessage, ConfigError> {
+                let msg = message(key, name)?;
+                if msg.len > MAX_FRAME || msg.len == 0 {
+                    return Err(invalid(cfg, format!("{at}: {key} {name} is {} bytes; outputs are classic CAN, 1–8 bytes", msg.len)));
+                }
+                let period_ms = period.or(msg.cycle_time_ms).ok_or_else(|| {
+                    invalid(cfg, format!("{at}: {name} has no GenMsgCycleTime in the DBC: set its *_period_ms"))
+                })?;
+                let mut template = [0u8; MAX_FRAME];
+                msg.init_frame(&mut template[..msg.len]);
+                let counter = role(cfg, msg, "EPBE_Counter", "_Counter", &at).ok();
+                let checksum = role(cfg, msg, "EPBE_Checksum", "_Checksum", &at).ok();
+                let has_checksum = match checksum {
+                    Some(c) if c.length() == 8 && c.start_bit() as usize == 8 * (msg.len - 1) => true,
+                    Some(c) => {
+                        return Err(invalid(cfg, format!("{at}: {name}.{} must be the 8-bit last byte (CRC-8)", c.name())));
+                    }
+                    None => false,
+                };
+                let mut id = msg.id;
+                if let Some(sa) = s.output_source_address {
+                    if !msg.extended {
+                        return Err(invalid(cfg, format!("{at}: output_source_address needs 29-bit outputs; {name} is 11-bit")));
+                    }
+                    id = (id & !0xFF) | u32::from(sa);
+                }
+                Ok(OutputMessage {
+                    name: msg.name.clone(),
+                    id,
+                    extended: msg.extended,
+                    len: msg.len,
+                    period_ticks: ticks(period_ms) as u32,
+                    template,
+                    counter,
+                    has_checksum,
+                })
+            };
+            let p_msg = message("pressure_message", &s.pressure_message)?;
+            let pressure = (
+                output("pressure_message", &s.pressure_message, s.pressure_period_ms)?,
+                PressureSignals {
+                    pipe: role(cfg, p_msg, "EPBE_PipePressure", "_PipePressure", &at)?,
+                    chamber: role(cfg, p_msg, "EPBE_ChamberPressure", "_ChamberPressure", &at)?,
+                    phase: role(cfg, p_msg, "EPBE_PistonPhase", "_PistonPhase", &at)?,
+                    status: role(cfg, p_msg, "EPBE_Status", "_Status", &at)?,
+                },
+            );
+            let m_msg = message("mechanics_message", &s.mechanics_message)?;
+            let mechanics = (
+                output("mechanics_message", &s.mechanics_message, s.mechanics_period_ms)?,
+                MechanicsSignals {
+                    stroke: role(cfg, m_msg, "EPBE_Stroke", "_Stroke", &at)?,
+                    clamp_force: role(cfg, m_msg, "EPBE_ClampForce", "_ClampForce", &at)?,
+                },
+            );
+            let h_msg = message("health_message", &s.health_message)?;
+            let health_out = output("health_message", &s.health_message, s.health_period_ms)?;
+            let shared = channels.iter().any(|c| c.health.as_ref().is_some_and(|h| h.0.id == health_out.id));
+            let health = (!shared)
+                .then(|| -> Result<_, ConfigError> {
+                    Ok((
+                        health_out,
+                        HealthSignals {
+                            deadline_misses: role(cfg, h_msg, "EPBE_DeadlineMisses", "_DeadlineMisses", &at)?,
+                            max_latency: role(cfg, h_msg, "EPBE_MaxLatency", "_MaxLatency", &at)?,
+                            input_age: role(cfg, h_msg, "EPBE_InputAge", "_InputAge", &at)?,
+                            rejected_frames: role(cfg, h_msg, "EPBE_RejectedFrames", "_RejectedFrames", &at)?,
+                        },
+                    ))
+                })
+                .transpose()?;
+            for other in &channels {
+                for (a, b) in [(&pressure.0, &other.pressure.0), (&mechanics.0, &other.mechanics.0)] {
+                    if a.id == b.id {
+                        return Err(invalid(
+                            cfg,
+                            format!("{at}: {} would be sent with ID 0x{:X} like channel {}: set output_source_address", a.name, a.id, other.name),
+                        ));
+                    }
+                }
+            }
+            let model = Model::with_tick(&ch.model, f64::from(period_us) * 1e-6).map_err(|source| ConfigError::Model {
+                file: cfg.origin.clone(),
+                section: format!("{at} model"),
+                source,
+            })?;
+            channels.push(ChannelPlan {
+                name: s.name.clone(),
+                input_message: input_msg.name.clone(),
+                input_len: input_msg.len,
+                route,
+                input,
+                valid_min_kpa: s.valid_min_kpa,
+                valid_max_kpa: s.valid_max_kpa,
+                stale_after_ticks: ticks(s.stale_after_ms),
+                lost_after_ticks: ticks(s.lost_after_ms),
+                params: ch.model.clone(),
+                model,
+                pressure,
+                mechanics,
+                health,
+            });
+        }
+        Ok(Plan { period_us, channels, database, dbc_names, config_origin: cfg.origin.clone() })
+    }
+
+    /// The channels whose input this frame is, in channel order.
+    #[inline]
+    pub fn routes(&self, id: u32, extended: bool) -> impl Iterator<Item = usize> + '_ {
+        self.channels.iter().enumerate().filter(move |(_, c)| c.route.matches(id, extended)).map(|(i, _)| i)
+    }
+
+    /// Every ID the plan sends: nothing else is ever written to the bus.
+    pub fn output_ids(&self) -> Vec<(u32, bool)> {
+        let mut ids = Vec::new();
+        for c in &self.channels {
+            ids.push((c.pressure.0.id, c.pressure.0.extended));
+            ids.push((c.mechanics.0.id, c.mechanics.0.extended));
+            if let Some(h) = &c.health {
+                ids.push((h.0.id, h.0.extended));
+            }
+        }
+        ids
+    }
+
+    /// What `check-config` prints: IDs, signals, scaling, parameters.
+    pub fn describe(&self) -> String {
+        let mut o = String::new();
+        let _ = writeln!(o, "configuration: {}", self.config_origin);
+        let _ = writeln!(o, "dbc:           {}", self.dbc_names.join(", "));
+        let _ = writeln!(o, "loop period:   {} us", self.period_us);
+        let sig = |s: &SignalPlan| {
+            format!(
+                "{} (bits {}|{} {}{}, factor {}, offset {}, range [{}, {}] {})",
+                s.name(),
+                s.start_bit(),
+                s.length(),
+                s.byte_order(),
+                if s.is_signed() { " signed" } else { "" },
+                s.factor(),
+                s.offset(),
+                s.min(),
+                s.max(),
+                s.unit()
+            )
+        };
+        for c in &self.channels {
+            let _ = writeln!(o, "\nchannel {}", c.name);
+            let (fid, fmask) = c.route.filter();
+            let _ = writeln!(
+                o,
+                "  input   {} 0x{:08X} matched by {}{}, kernel filter 0x{fid:08X}/0x{fmask:08X}",
+                c.input_message,
+                c.route.id,
+                if c.route.by_pgn { format!("PGN 0x{:05X}", j1939_pgn(c.route.id)) } else { "ID".into() },
+                c.route.source_address.map_or(String::new(), |sa| format!(" from SA 0x{sa:02X}")),
+            );
+            let _ = writeln!(o, "          {}", sig(&c.input));
+            let _ = writeln!(
+                o,
+                "          valid [{}, {}] kPa; stale after {} ticks, lost after {} ticks",
+                c.valid_min_kpa, c.valid_max_kpa, c.stale_after_ticks, c.lost_after_ticks
+            );
+            let mut out = |m: &OutputMessage, signals: &[&SignalPlan]| {
+                let _ = writeln!(
+                    o,
+                    "  output  {} 0x{:08X} every {} ticks, {} bytes{}",
+                    m.name,
+                    m.id,
+                    m.period_ticks,
+                    m.len,
+                    if m.has_checksum { ", CRC-8 SAE J1850 in the last byte" } else { "" }
+                );
+                for s in signals.iter().copied().chain(m.counter.as_ref()) {
+                    let _ = writeln!(o, "          {}", sig(s));
+                }
+            };
+            let (pm, ps) = &c.pressure;
+            out(pm, &[&ps.pipe, &ps.chamber, &ps.phase, &ps.status]);
+            let (mm, ms) = &c.mechanics;
+            out(mm, &[&ms.stroke, &ms.clamp_force]);
+            if let Some((hm, hs)) = &c.health {
+                out(hm, &[&hs.deadline_misses, &hs.max_latency, &hs.input_age, &hs.rejected_frames]);
+            }
+            let _ = writeln!(o, "  model   ({} substeps per tick)", c.model.substeps());
+            for (key, _) in crate::model::params::KEYS {
+                let _ = writeln!(o, "          {key} = {}", c.params.get(key).unwrap_or(f64::NAN));
+            }
+        }
+        o
+    }
+}
+

@@ -1,0 +1,281 @@
+//! The engine: one tick of every channel, shared by `run` (on the loop
+//! thread), `replay` (in virtual time), `latency` and the tests.
+//!
+//! Per tick k, in this order (SPEC.md "replay" and "The loop"):
+//! 1. input frames due at t_k are [`Engine::offer`]ed: checked for length,
+//!    J1939 not-available/error values and range, then held (zero-order
+//!    hold) as the channel's EPB pressure; rejects are counted;
+//! 2. [`Engine::step`] emits the output frames due at t_k, carrying the
+//!    state at t_k, with status, counter and CRC-8;
+//! 3. it steps each channel's model to t_k+1 with the held input.
+//!
+//! Nothing here allocates, locks, blocks or logs: it runs inside the 1 ms
+//! loop. Output frames go to a caller-supplied sink.
+
+use crate::can::codec::{crc8_j1850, DecodeFault, SignalPlan};
+use crate::can::plan::{ChannelPlan, OutputMessage, Plan, MAX_FRAME};
+use crate::model::{Estimate, Phase, State};
+
+/// EPBE_Status values (SPEC.md "CAN").
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Status {
+    Valid = 0,
+    InputStale = 1,
+    InputLost = 2,
+    InputInvalid = 3,
+    Overrun = 4,
+}
+
+/// Why an input frame was not used.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reject {
+    WrongLength,
+    Decode(DecodeFault),
+    OutsideValidRange,
+}
+
+/// A frame to send.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct OutFrame {
+    pub id: u32,
+    pub extended: bool,
+    pub len: u8,
+    pub data: [u8; MAX_FRAME],
+}
+
+impl OutFrame {
+    pub fn payload(&self) -> &[u8] {
+        &self.data[..usize::from(self.len)]
+    }
+}
+
+/// What the loop knows of itself, for EPBE_Health and the Overrun status.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LoopHealth {
+    /// Deadline misses since start.
+    pub deadline_misses: u64,
+    /// Worst wake latency in the current health period (µs).
+    pub max_latency_us: u64,
+}
+
+/// The runtime state of one channel.
+#[derive(Clone, Debug)]
+struct ChannelState {
+    state: Option<State>,
+    input_kpa: f64,
+    last_valid_tick: Option<u64>,
+    /// The newest input frame was rejected (InputInvalid).
+    newest_invalid: bool,
+    newest_tick: Option<u64>,
+    rejected: u64,
+    pressure_counter: u8,
+    mechanics_counter: u8,
+    health_counter: u8,
+    /// Deadlines were missed since the last frame of each message.
+    overrun_pressure: bool,
+    overrun_mechanics: bool,
+    /// The tick that output cadences count from: the first input's, so a
+    /// recorded run and its replay send on the same ticks.
+    anchor: u64,
+}
+
+impl ChannelState {
+    fn new() -> Self {
+        ChannelState {
+            state: None,
+            input_kpa: 0.0,
+            last_valid_tick: None,
+            newest_invalid: false,
+            newest_tick: None,
+            rejected: 0,
+            pressure_counter: 0,
+            mechanics_counter: 0,
+            health_counter: 0,
+            overrun_pressure: false,
+            overrun_mechanics: false,
+            anchor: 0,
+        }
+    }
+}
+
+/// Every channel of a [`Plan`], stepped together.
+pub struct Engine {
+    plan: Plan,
+    channels: Vec<ChannelState>,
+    tick: u64,
+}
+
+/// One channel's view at the current tick, before the step (for traces).
+#[derive(Clone, Copy, Debug)]
+pub struct ChannelView {
+    pub p_epb_kpa: f64,
+    pub estimate: Option<Estimate>,
+    pub status: Status,
+}
+
+impl Engine {
+    pub fn new(plan: Plan) -> Engine {
+        let channels = plan.channels.iter().map(|_| ChannelState::new()).collect();
+        Engine { plan, channels, tick: 0 }
+    }
+
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
+    /// The index of the tick about to be stepped.
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// Offers an input frame of channel `ch` at the current tick.
+    pub fn offer(&mut self, ch: usize, data: &[u8]) -> Result<(), Reject> {
+        let (Some(plan), Some(c)) = (self.plan.channels.get(ch), self.channels.get_mut(ch)) else {
+            return Err(Reject::WrongLength);
+        };
+        let tick = self.tick;
+        c.newest_tick = Some(tick);
+        let value = if data.len() != plan.input_len {
+            Err(Reject::WrongLength)
+        } else {
+            match plan.input.decode_checked(data) {
+                Err(f) => Err(Reject::Decode(f)),
+                Ok(v) if v < plan.valid_min_kpa || v > plan.valid_max_kpa => Err(Reject::OutsideValidRange),
+                Ok(v) => Ok(v),
+            }
+        };
+        match value {
+            Ok(p) => {
+                let lost = c.last_valid_tick.is_none_or(|t| tick - t > plan.lost_after_ticks);
+                if lost || c.state.is_none() {
+                    // First input, or back after InputLost: start again at rest
+                    // at this pressure (MODEL.md "Initial state").
+                    if c.last_valid_tick.is_none() {
+                        c.anchor = tick;
+                    }
+                    c.state = Some(plan.model.initial_state(p));
+                }
+                c.input_kpa = p;
+                c.last_valid_tick = Some(tick);
+                c.newest_invalid = false;
+                Ok(())
+            }
+            Err(r) => {
+                c.rejected = c.rejected.saturating_add(1);
+                c.newest_invalid = true;
+                Err(r)
+            }
+        }
+    }
+
+    /// The loop missed deadlines: the next frames say Overrun.
+    pub fn note_overrun(&mut self) {
+        for c in &mut self.channels {
+            c.overrun_pressure = true;
+            c.overrun_mechanics = true;
+        }
+    }
+
+    fn status(plan: &ChannelPlan, c: &ChannelState, tick: u64) -> (Status, bool) {
+        let age = c.last_valid_tick.map(|t| tick - t);
+        let lost = age.is_none_or(|a| a > plan.lost_after_ticks);
+        let recent_invalid = c.newest_invalid && c.newest_tick.is_some_and(|t| tick - t <= plan.stale_after_ticks);
+        let status = if recent_invalid {
+            Status::InputInvalid
+        } else if lost {
+            Status::InputLost
+        } else if age.is_some_and(|a| a > plan.stale_after_ticks) {
+            Status::InputStale
+        } else {
+            Status::Valid
+        };
+        (status, lost)
+    }
+
+    /// The state of channel `ch` at the current tick, before the step.
+    pub fn view(&self, ch: usize) -> ChannelView {
+        let (plan, c) = (&self.plan.channels[ch], &self.channels[ch]);
+        let (status, lost) = Engine::status(plan, c, self.tick);
+        let estimate = if lost { None } else { c.state.as_ref().map(|s| plan.model.estimate(s)) };
+        ChannelView { p_epb_kpa: c.input_kpa, estimate, status }
+    }
+
+    /// Emits the frames due at the current tick, then steps every channel.
+    pub fn step(&mut self, health: LoopHealth, sink: &mut impl FnMut(usize, &OutFrame)) {
+        let tick = self.tick;
+        for (i, (plan, c)) in self.plan.channels.iter().zip(self.channels.iter_mut()).enumerate() {
+            let (status, lost) = Engine::status(plan, c, tick);
+            let estimate = if lost { None } else { c.state.as_ref().map(|s| plan.model.estimate(s)) };
+            let anchor = c.anchor;
+            let due = |m: &OutputMessage| tick >= anchor && (tick - anchor) % u64::from(m.period_ticks) == 0;
+
+            let (msg, sig) = &plan.pressure;
+            if due(msg) {
+                let status = if status == Status::Valid && c.overrun_pressure { Status::Overrun } else { status };
+                c.overrun_pressure = false;
+                let mut f = frame(msg);
+                put(&sig.pipe, estimate.map(|e| e.p_pipe_kpa), &mut f.data);
+                put(&sig.chamber, estimate.map(|e| e.p_chamber_kpa), &mut f.data);
+                let phase = estimate.map_or(Phase::NotAvailable, |e| e.phase);
+                sig.phase.encode_raw(u64::from(phase.code()), &mut f.data);
+                sig.status.encode_raw(status as u64, &mut f.data);
+                finish(msg, &mut c.pressure_counter, &mut f);
+                sink(i, &f);
+            }
+            let (msg, sig) = &plan.mechanics;
+            if due(msg) {
+                c.overrun_mechanics = false;
+                let mut f = frame(msg);
+                put(&sig.stroke, estimate.map(|e| e.stroke_mm), &mut f.data);
+                put(&sig.clamp_force, estimate.map(|e| e.clamp_force_n), &mut f.data);
+                finish(msg, &mut c.mechanics_counter, &mut f);
+                sink(i, &f);
+            }
+            if let Some((msg, sig)) = &plan.health
+                && due(msg)
+            {
+                let mut f = frame(msg);
+                sig.deadline_misses.encode(health.deadline_misses as f64, &mut f.data);
+                sig.max_latency.encode(health.max_latency_us as f64, &mut f.data);
+                let age_ms = c.last_valid_tick.map(|t| (tick - t) as f64 * f64::from(self.plan.period_us) * 1e-3);
+                put(&sig.input_age, age_ms, &mut f.data);
+                sig.rejected_frames.encode(c.rejected as f64, &mut f.data);
+                finish(msg, &mut c.health_counter, &mut f);
+                sink(i, &f);
+            }
+
+            // Step to t_k+1 with the held input; InputStale goes on from the
+            // last input; InputLost has nothing to go on from.
+            if let (false, Some(s)) = (lost, c.state.as_mut()) {
+                plan.model.tick(s, c.input_kpa);
+            }
+        }
+        self.tick += 1;
+    }
+}
+
+fn frame(msg: &OutputMessage) -> OutFrame {
+    OutFrame { id: msg.id, extended: msg.extended, len: msg.len as u8, data: msg.template }
+}
+
+/// A value, or the all-ones "not available" raw value.
+fn put(sig: &SignalPlan, value: Option<f64>, data: &mut [u8]) {
+    match value {
+        Some(v) => sig.encode(v, data),
+        None => sig.encode_not_available(data),
+    }
+}
+
+/// The counter (+1 modulo 16 per frame of the message) and the CRC-8 SAE
+/// J1850 over the other bytes, in the last byte.
+fn finish(msg: &OutputMessage, counter: &mut u8, f: &mut OutFrame) {
+    if let Some(c) = &msg.counter {
+        c.encode_raw(u64::from(*counter), &mut f.data);
+        *counter = (*counter + 1) & 0x0F;
+    }
+    if msg.has_checksum {
+        let n = usize::from(f.len);
+        f.data[n - 1] = crc8_j1850(&f.data[..n - 1]);
+    }
+}
