@@ -1,1 +1,272 @@
-//! `latency`: the real loop on synthetic input, reported like cyclictest (issue 4).
+//! `latency` (SPEC.md "Commands"): the real 1 ms loop — the same thread
+//! setup, deadlines, statistics and [`run_loop`](crate::rt) as `run` —
+//! on synthetic input and without CAN, reported the way cyclictest
+//! reports, so that an integrator can qualify a gateway before the truck:
+//!
+//! ```text
+//! T: 0 (  4242) P:80 I:1000 C:  10000 Min:      3 Act:    5 Avg:    4 Max:      25
+//! ```
+//!
+//! What is measured is the wake latency (now − deadline, once per wake),
+//! exactly as cyclictest measures it, while the loop does the estimator's
+//! work: every configured channel's model is stepped each tick with an EPB
+//! pressure that steps 850 ↔ 50 kPa every 2 s, so the model goes through
+//! all its regimes (choked and laminar flow, every piston phase).
+//!
+//! The work of one tick is [`SyntheticLoad::tick`], one small function:
+//! when `service::engine` carries the per-channel input handling and frame
+//! encoding of `run`, that is the body to step here instead.
+
+use std::ops::ControlFlow;
+use std::path::PathBuf;
+
+use crate::config::Config;
+use crate::error::CliError;
+use crate::model::{Model, State};
+use crate::rt::{LatencySnapshot, LoopShared, LoopThread, LoopTick, Scheduling, ThreadSetup};
+use crate::service::config_error;
+
+/// Arguments of `latency`.
+#[derive(Clone, Debug)]
+pub struct LatencyArgs {
+    pub config: Option<PathBuf>,
+    /// How long to run, seconds of loop time (default 10).
+    pub seconds: f64,
+    /// Write the JSON report here.
+    pub json: Option<PathBuf>,
+}
+
+impl Default for LatencyArgs {
+    fn default() -> Self {
+        LatencyArgs { config: None, seconds: DEFAULT_SECONDS, json: None }
+    }
+}
+
+/// `--seconds` when not given.
+pub const DEFAULT_SECONDS: f64 = 10.0;
+
+/// The synthetic EPB input: 850 kPa (parked… released) and 50 kPa,
+/// alternating every this many seconds.
+const HALF_CYCLE_S: f64 = 2.0;
+const P_HIGH_KPA: f64 = 850.0;
+const P_LOW_KPA: f64 = 50.0;
+
+/// The result of one measurement.
+#[derive(Clone, Debug)]
+pub struct LatencyRun {
+    pub setup: ThreadSetup,
+    /// Thread id of the loop thread (cyclictest's pid column).
+    pub tid: i32,
+    pub period_us: u32,
+    pub channels: usize,
+    pub stats: LatencySnapshot,
+}
+
+/// `latency`: loads the configuration, runs the loop for `args.seconds`,
+/// prints the summary and writes the JSON report if asked.
+pub fn run(args: &LatencyArgs) -> Result<(), CliError> {
+    let cfg = Config::load(args.config.as_deref()).map_err(config_error)?;
+    let result = measure(&cfg, args.seconds)?;
+    print!("{}", summary(&result));
+    if let Some(path) = &args.json {
+        let text = format!("{}\n", json(&result));
+        std::fs::write(path, text)
+            .map_err(|e| CliError::io(format!("{}: cannot write: {e}", path.display())))?;
+    }
+    Ok(())
+}
+
+/// Runs the loop on a thread of its own for `seconds` of loop time and
+/// returns its statistics. Setup warnings (no SCHED_FIFO, memory not
+/// locked) are printed on stderr before the loop starts: a measurement
+/// without them qualifies nothing.
+pub fn measure(cfg: &Config, seconds: f64) -> Result<LatencyRun, CliError> {
+    if !(seconds.is_finite() && seconds > 0.0 && seconds <= 1e7) {
+        return Err(CliError::usage(format!("--seconds {seconds}: expected a duration in (0, 1e7] seconds")));
+    }
+    let period_us = cfg.rt.period_us;
+    let ticks = ((seconds * 1e6 / f64::from(period_us)).round() as u64).max(1);
+    let mut load = SyntheticLoad::new(cfg, ticks)?;
+    let shared = LoopShared::new();
+    let rt = cfg.rt.clone();
+    let (report, tid) = std::thread::scope(|s| {
+        std::thread::Builder::new()
+            .name("epb-loop".into())
+            .spawn_scoped(s, || {
+                let thread = LoopThread::setup(&rt);
+                for w in &thread.setup_report().warnings {
+                    eprintln!("epb-estimator: warning: {w}");
+                }
+                // SAFETY: gettid has no preconditions.
+                let tid = unsafe { libc::gettid() };
+                (thread.run(&shared, |tick| load.tick(tick)), tid)
+            })
+            .map_err(|e| CliError::new(crate::error::exit::SOFTWARE, format!("cannot start the loop: {e}")))?
+            .join()
+            .map_err(|_| CliError::new(crate::error::exit::SOFTWARE, "the loop thread panicked"))
+    })?;
+    Ok(LatencyRun {
+        stats: report.snapshot(),
+        setup: report.setup,
+        tid,
+        period_us,
+        channels: load.channels(),
+    })
+}
+
+/// The work of one tick in `latency`: every channel's model stepped on
+/// the synthetic EPB pressure. Nothing here allocates.
+pub struct SyntheticLoad {
+    circuits: Vec<(Model, State)>,
+    ticks_per_half_cycle: u64,
+    ticks: u64,
+}
+
+impl SyntheticLoad {
+    /// One model per configured channel, starting at rest at 850 kPa;
+    /// the loop is to run `ticks` ticks.
+    pub fn new(cfg: &Config, ticks: u64) -> Result<SyntheticLoad, CliError> {
+        let circuits = cfg
+            .channels
+            .iter()
+            .map(|c| {
+                let model = Model::new(&c.model).map_err(|e| {
+                    CliError::config(format!("{}: channel {}: {e}", cfg.origin, c.section.name))
+                })?;
+                let state = model.initial_state(P_HIGH_KPA);
+                Ok((model, state))
+            })
+            .collect::<Result<Vec<_>, CliError>>()?;
+        let ticks_per_half_cycle = ((HALF_CYCLE_S * 1e6 / f64::from(cfg.rt.period_us)) as u64).max(1);
+        Ok(SyntheticLoad { circuits, ticks_per_half_cycle, ticks })
+    }
+
+    pub fn channels(&self) -> usize {
+        self.circuits.len()
+    }
+
+    /// The EPB pressure at tick `index`: 850 kPa for 2 s, 50 kPa for 2 s, ….
+    pub fn p_epb_kpa(&self, index: u64) -> f64 {
+        if (index / self.ticks_per_half_cycle).is_multiple_of(2) { P_HIGH_KPA } else { P_LOW_KPA }
+    }
+
+    /// One tick of every channel; breaks after the last tick.
+    #[inline]
+    pub fn tick(&mut self, tick: LoopTick) -> ControlFlow<()> {
+        let p_epb_kpa = self.p_epb_kpa(tick.index);
+        for (model, state) in &mut self.circuits {
+            model.tick(state, p_epb_kpa);
+        }
+        if tick.index + 1 >= self.ticks { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
+    }
+
+    /// The states, in channel order (for tests).
+    pub fn states(&self) -> impl Iterator<Item = &State> {
+        self.circuits.iter().map(|(_, s)| s)
+    }
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1e3
+}
+
+/// The cyclictest-style report: its line (integer µs, its column widths),
+/// then the percentiles and how the thread was set up.
+pub fn summary(r: &LatencyRun) -> String {
+    let s = &r.stats;
+    let priority = match r.setup.scheduling {
+        Scheduling::Fifo(p) => p,
+        Scheduling::Normal => 0,
+    };
+    let int_us = |ns: u64| ns.div_ceil(1000).min(i64::MAX as u64);
+    format!(
+        "T: 0 ({:5}) P:{:2} I:{} C:{:7} Min:{:7} Act:{:5} Avg:{:5} Max:{:8}\n\
+         Percentiles (us): p50 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}\n\
+         Missed deadlines: {} of {} ticks\n\
+         Loop: {}, memory {}, cpu {}, {} channel(s)\n",
+        r.tid,
+        priority,
+        r.period_us,
+        s.samples,
+        int_us(s.min_ns),
+        int_us(s.last_ns),
+        int_us(s.avg_ns),
+        int_us(s.max_ns),
+        us(s.p50_ns),
+        us(s.p99_ns),
+        us(s.p999_ns),
+        us(s.max_ns),
+        s.missed,
+        s.ticks,
+        match r.setup.scheduling {
+            Scheduling::Fifo(p) => format!("SCHED_FIFO {p}"),
+            Scheduling::Normal => "SCHED_OTHER".to_string(),
+        },
+        if r.setup.memory_locked { "locked" } else { "not locked" },
+        r.setup.cpu.map_or("any".to_string(), |c| c.to_string()),
+        r.channels,
+    )
+}
+
+/// The JSON report: SPEC.md's keys `samples`, `p50_us`, `p99_us`,
+/// `p999_us`, `max_us`, `missed`, and how the run was set up.
+pub fn json(r: &LatencyRun) -> serde_json::Value {
+    let s = &r.stats;
+    serde_json::json!({
+        "samples": s.samples,
+        "p50_us": us(s.p50_ns),
+        "p99_us": us(s.p99_ns),
+        "p999_us": us(s.p999_ns),
+        "max_us": us(s.max_ns),
+        "missed": s.missed,
+        "min_us": us(s.min_ns),
+        "avg_us": us(s.avg_ns),
+        "ticks": s.ticks,
+        "period_us": r.period_us,
+        "priority": match r.setup.scheduling { Scheduling::Fifo(p) => p, Scheduling::Normal => 0 },
+        "memory_locked": r.setup.memory_locked,
+        "channels": r.channels,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quiet_config() -> Config {
+        let mut cfg = Config::load_with_env(None, std::iter::empty()).unwrap();
+        // No SCHED_FIFO or mlockall inside the unit-test process.
+        cfg.rt.priority = 0;
+        cfg.rt.lock_memory = false;
+        cfg
+    }
+
+    #[test]
+    fn the_synthetic_input_alternates_every_two_seconds() {
+        let load = SyntheticLoad::new(&quiet_config(), 10).unwrap();
+        assert_eq!(load.p_epb_kpa(0), 850.0);
+        assert_eq!(load.p_epb_kpa(1999), 850.0);
+        assert_eq!(load.p_epb_kpa(2000), 50.0);
+        assert_eq!(load.p_epb_kpa(4000), 850.0);
+    }
+
+    #[test]
+    fn a_short_run_reports_every_tick_and_spec_keys() {
+        let r = measure(&quiet_config(), 0.05).unwrap();
+        assert_eq!(r.stats.ticks, 50);
+        assert!(r.stats.samples >= 1 && r.stats.samples <= 50);
+        let j = json(&r);
+        for key in ["samples", "p50_us", "p99_us", "p999_us", "max_us", "missed"] {
+            assert!(j[key].is_number(), "{key}: {j}");
+        }
+        let text = summary(&r);
+        assert!(text.starts_with("T: 0 (") && text.contains(" P: 0 I:1000 C:"), "{text}");
+    }
+
+    #[test]
+    fn a_bad_duration_is_a_usage_error() {
+        for s in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert_eq!(measure(&quiet_config(), s).unwrap_err().status, crate::error::exit::USAGE);
+        }
+    }
+}
