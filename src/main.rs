@@ -43,6 +43,19 @@ enum Command {
         #[arg(long)]
         plot: Option<PathBuf>,
     },
+    /// The daemon: SocketCAN in, estimates out, 1 ms loop.
+    Run {
+        /// Configuration file (default: the bundled one).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// SocketCAN interface (default: [can] interface).
+        #[arg(long)]
+        interface: Option<String>,
+        /// Record the input frames with the tick that used them, as a
+        /// candump -L log that `replay` reproduces exactly.
+        #[arg(long)]
+        record: Option<PathBuf>,
+    },
     /// The estimator on a candump -L log, in virtual time, as fast as it can.
     Replay {
         /// Configuration file (default: the bundled one).
@@ -107,5 +120,9 @@ fn dispatch(command: Command) -> Result<(), CliError> {
             service::replay::run(&args).map(|_| ())
         }
         Command::CheckConfig { config } => service::check_config(config.as_deref()),
+        Command::Run { config, interface, record } => {
+            service::init_daemon_logging();
+            service::run::run(&service::run::RunArgs { config, interface, record })
+        }
     }
 }

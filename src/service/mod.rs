@@ -5,6 +5,7 @@ pub mod notify;
 pub mod engine;
 pub mod plot;
 pub mod replay;
+pub mod run;
 pub mod simulate;
 pub mod trace;
 
@@ -39,4 +40,20 @@ pub fn check_config(path: Option<&std::path::Path>) -> Result<(), CliError> {
     let plan = crate::can::plan::Plan::compile(&config).map_err(config_error)?;
     print!("{}", plan.describe());
     Ok(())
+}
+
+/// Logging for the daemon through tracing: to journald when systemd
+/// connected our output to the journal, else to standard error.
+/// `RUST_LOG` sets the level (default `info`).
+pub fn init_daemon_logging() {
+    use tracing_subscriber::prelude::*;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let registry = tracing_subscriber::registry().with(filter);
+    let journald = std::env::var_os("JOURNAL_STREAM").and_then(|_| tracing_journald::layer().ok());
+    let result = match journald {
+        Some(layer) => registry.with(layer).try_init(),
+        None => registry.with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr)).try_init(),
+    };
+    let _ = result;
 }

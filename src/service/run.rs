@@ -1,0 +1,408 @@
+//! `run`: the daemon. SocketCAN in, estimates out, one engine tick per
+//! period on the realtime loop thread (SPEC.md "The loop", "Service").
+//!
+//! ```text
+//!  SocketCAN ──rx task──▶ triple buffer per channel ──▶ loop thread (rt)
+//!  (kernel filters:       (newest frame + its            Engine::offer/step
+//!   input IDs only)        receive time)                    │
+//!  SocketCAN ◀──tx task── rtrb ring of OutFrame ◀───────────┘
+//!  record file ◀─writer── rtrb ring of consumed inputs ◀────┘
+//! ```
+//!
+//! The async side (tokio, one thread) receives, matches frames to channels
+//! and publishes the newest one per channel with its receive time. The loop
+//! applies a frame at the first tick whose time is at or after that
+//! receive time, emits what is due, and pushes frames into the output ring;
+//! if the ring is full the frame is counted and dropped. The transmit task
+//! never blocks on the socket either: a frame the kernel will not queue is
+//! counted and dropped. A missing or vanished interface is reopened with
+//! backoff while the loop and the status frames go on. SIGTERM or SIGINT
+//! stop the loop within a period, flush the record file and exit 0.
+
+use std::io::Write;
+use std::ops::ControlFlow;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use socketcan::tokio::CanSocket;
+use socketcan::{CanFilter, CanFrame, EmbeddedFrame, ExtendedId, Id, SocketOptions, StandardId};
+
+use crate::can::log::write_frame;
+use crate::can::plan::Plan;
+use crate::config::Config;
+use crate::error::CliError;
+use crate::rt::{self, LoopShared};
+use crate::service::engine::{Engine, LoopHealth, OutFrame};
+
+pub struct RunArgs {
+    pub config: Option<PathBuf>,
+    pub interface: Option<String>,
+    pub record: Option<PathBuf>,
+}
+
+/// The newest input frame of a channel, as the receive task saw it.
+#[derive(Clone, Copy, Debug, Default)]
+struct InputSample {
+    /// Increments per frame; 0 means none yet.
+    seq: u64,
+    /// CLOCK_MONOTONIC at receipt (ns).
+    rx_ns: u64,
+    id: u32,
+    extended: bool,
+    len: u8,
+    data: [u8; 8],
+}
+
+/// A consumed input frame for `--record`: the tick's time and the frame.
+#[derive(Clone, Copy, Debug, Default)]
+struct Recorded {
+    t_us: u64,
+    id: u32,
+    extended: bool,
+    len: u8,
+    data: [u8; 8],
+}
+
+/// Counters the tasks and the loop share, for logs at a bounded rate.
+#[derive(Default)]
+struct Counters {
+    out_ring_full: AtomicU64,
+    record_ring_full: AtomicU64,
+    tx_dropped: AtomicU64,
+    tx_sent: AtomicU64,
+    bus_errors: AtomicU64,
+    rx_frames: AtomicU64,
+}
+
+/// Initial and largest wait before reopening the interface.
+const BACKOFF_MIN: Duration = Duration::from_millis(50);
+const BACKOFF_MAX: Duration = Duration::from_millis(1000);
+const OUT_RING: usize = 1024;
+const RECORD_RING: usize = 8192;
+
+pub fn run(args: &RunArgs) -> Result<(), CliError> {
+    let config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
+    let plan = Plan::compile(&config).map_err(super::config_error)?;
+    let interface = args.interface.clone().unwrap_or_else(|| config.can.interface.clone());
+    let mut record = match &args.record {
+        Some(p) => Some((
+            std::io::BufWriter::new(
+                std::fs::File::create(p).map_err(|e| CliError::io(format!("{}: cannot create: {e}", p.display())))?,
+            ),
+            p.clone(),
+        )),
+        None => None,
+    };
+    tracing::info!(
+        interface,
+        channels = plan.channels.len(),
+        period_us = plan.period_us,
+        config = %config.origin,
+        "epb-estimator starting"
+    );
+
+    let shared = Arc::new(LoopShared::new());
+    let counters = Arc::new(Counters::default());
+    let (mut slot_in, mut slot_out): (Vec<_>, Vec<_>) =
+        plan.channels.iter().map(|_| triple_buffer::triple_buffer(&InputSample::default())).unzip();
+    let (mut out_tx, mut out_rx) = rtrb::RingBuffer::<OutFrame>::new(OUT_RING);
+    let (mut rec_tx, mut rec_rx) = rtrb::RingBuffer::<Recorded>::new(RECORD_RING);
+    let recording = record.is_some();
+
+    // CLOCK_REALTIME − CLOCK_MONOTONIC, for record timestamps.
+    let realtime_offset_ns = {
+        let wall = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+        wall.as_nanos() as i128 - i128::from(rt::clock::now_ns())
+    };
+
+    // The loop thread: owns the engine.
+    let loop_shared = shared.clone();
+    let loop_counters = counters.clone();
+    let rt_section = config.rt.clone();
+    let loop_plan = plan.clone();
+    let loop_thread = std::thread::Builder::new()
+        .name("epb-loop".into())
+        .spawn(move || {
+            let period_ns = u64::from(loop_plan.period_us) * 1000;
+            let mut engine = Engine::new(loop_plan);
+            let mut last_seq = vec![0u64; slot_out.len()];
+            let mut pending: Vec<Option<InputSample>> = vec![None; slot_out.len()];
+            let mut base_ns = 0u64;
+            let mut max_latency_ns = 0u64;
+            let ticks_per_second = (1_000_000_000 / period_ns).max(1);
+            rt::run_loop(&rt_section, &loop_shared, |tick| {
+                if tick.index == 0 {
+                    base_ns = rt::clock::now_ns().saturating_sub(tick.wake_latency_ns);
+                }
+                // The tick's time: its deadline on the grid.
+                let t_ns = base_ns + tick.index * period_ns;
+                for (ch, out) in slot_out.iter_mut().enumerate() {
+                    if out.update() {
+                        let s = *out.output_buffer();
+                        if s.seq != last_seq[ch] {
+                            last_seq[ch] = s.seq;
+                            pending[ch] = Some(s);
+                        }
+                    }
+                    if let Some(s) = pending[ch]
+                        && s.rx_ns <= t_ns
+                    {
+                        pending[ch] = None;
+                        let _ = engine.offer(ch, &s.data[..usize::from(s.len)]);
+                        if recording {
+                            let t_us = ((i128::from(t_ns) + realtime_offset_ns).max(0) / 1000) as u64;
+                            let r = Recorded { t_us, id: s.id, extended: s.extended, len: s.len, data: s.data };
+                            if rec_tx.push(r).is_err() {
+                                loop_counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
+                    }
+                }
+                if tick.catch_up {
+                    engine.note_overrun();
+                }
+                max_latency_ns = max_latency_ns.max(tick.wake_latency_ns);
+                let health =
+                    LoopHealth { deadline_misses: tick.missed_total, max_latency_us: max_latency_ns.div_ceil(1000) };
+                engine.step(health, &mut |_, f| {
+                    if out_tx.push(*f).is_err() {
+                        loop_counters.out_ring_full.fetch_add(1, Ordering::Relaxed);
+                    }
+                });
+                if tick.index % ticks_per_second == ticks_per_second - 1 {
+                    max_latency_ns = 0;
+                }
+                ControlFlow::Continue(())
+            })
+        })
+        .map_err(|e| CliError::new(crate::error::exit::SOFTWARE, format!("cannot start the loop thread: {e}")))?;
+    let supervisor = super::notify::spawn_supervisor(shared.clone())
+        .map_err(|e| CliError::new(crate::error::exit::SOFTWARE, format!("cannot start the notifier: {e}")))?;
+
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::new(crate::error::exit::SOFTWARE, format!("cannot start tokio: {e}")))?;
+    let filters: Vec<CanFilter> = plan
+        .channels
+        .iter()
+        .map(|c| {
+            let (id, mask) = c.route.filter();
+            if c.route.extended {
+                CanFilter::new(id | libc::CAN_EFF_FLAG, mask | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG)
+            } else {
+                CanFilter::new(id, mask | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG)
+            }
+        })
+        .collect();
+    let stop_shared = shared.clone();
+    let io_result: Result<(), CliError> = runtime.block_on(async {
+        let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .map_err(|e| CliError::new(crate::error::exit::SOFTWARE, format!("cannot handle SIGTERM: {e}")))?;
+        let bus = async {
+            let mut backoff = BACKOFF_MIN;
+            let mut seq = 0u64;
+            let mut tick = tokio::time::interval(Duration::from_micros(u64::from(plan.period_us)));
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+            let mut last_report = std::time::Instant::now();
+            let mut last_check = std::time::Instant::now();
+            loop {
+                let (socket, ifindex) = match open(&interface, &filters) {
+                    Ok(opened) => {
+                        tracing::info!(interface, "CAN interface open");
+                        backoff = BACKOFF_MIN;
+                        opened
+                    }
+                    Err(e) => {
+                        if backoff == BACKOFF_MIN {
+                            tracing::warn!(interface, "cannot open the CAN interface ({e}); retrying with backoff");
+                        }
+                        // Drain the output ring meanwhile: frames for a missing
+                        // bus are dropped, and counted.
+                        let dropped = drain(&mut out_rx);
+                        counters.tx_dropped.fetch_add(dropped, Ordering::Relaxed);
+                        tokio::time::sleep(backoff).await;
+                        backoff = (backoff * 2).min(BACKOFF_MAX);
+                        continue;
+                    }
+                };
+                let reason = loop {
+                    tokio::select! {
+                        r = socket.read_frame() => match r {
+                            Ok(frame) => {
+                                counters.rx_frames.fetch_add(1, Ordering::Relaxed);
+                                on_frame(&plan, &frame, &mut slot_in, &mut seq, &counters);
+                            }
+                            Err(e) => break e,
+                        },
+                        _ = tick.tick() => {
+                            if let Err(e) = send_all(&socket, &mut out_rx, &counters) {
+                                break e;
+                            }
+                            // A deleted interface does not always fail the read:
+                            // check that the name still means the same index.
+                            if last_check.elapsed() >= Duration::from_millis(100) {
+                                last_check = std::time::Instant::now();
+                                if interface_index(&interface) != Some(ifindex) {
+                                    break std::io::Error::from_raw_os_error(libc::ENODEV);
+                                }
+                            }
+                            if last_report.elapsed() >= Duration::from_secs(10) {
+                                last_report = std::time::Instant::now();
+                                report_counters(&counters);
+                            }
+                        }
+                    }
+                };
+                tracing::warn!(interface, "CAN interface lost ({reason}); reopening");
+                tokio::time::sleep(BACKOFF_MIN).await;
+            }
+        };
+        let writer = async {
+            let Some((w, path)) = record.as_mut() else { return std::future::pending::<Result<(), CliError>>().await };
+            let mut every = tokio::time::interval(Duration::from_millis(20));
+            loop {
+                every.tick().await;
+                write_records(w, &interface, &mut rec_rx).map_err(|e| CliError::io(format!("{}: {e}", path.display())))?;
+            }
+        };
+        tokio::select! {
+            _ = bus => Ok(()),
+            r = writer => r,
+            _ = tokio::signal::ctrl_c() => { tracing::info!("SIGINT: stopping"); Ok(()) }
+            _ = sigterm.recv() => { tracing::info!("SIGTERM: stopping"); Ok(()) }
+        }
+    });
+    stop_shared.request_stop();
+    let report = loop_thread.join();
+    let _ = supervisor.join();
+    if let Some((w, path)) = record.as_mut() {
+        write_records(w, &interface, &mut rec_rx)
+            .and_then(|_| w.flush())
+            .map_err(|e| CliError::io(format!("{}: {e}", path.display())))?;
+    }
+    report_counters(&counters);
+    if let Ok(report) = report {
+        let s = report.snapshot();
+        tracing::info!(
+            ticks = report.ticks,
+            missed = s.missed,
+            p99_us = s.p99_ns as f64 / 1e3,
+            max_us = s.max_ns as f64 / 1e3,
+            "loop stopped"
+        );
+    }
+    io_result
+}
+
+fn open(interface: &str, filters: &[CanFilter]) -> std::io::Result<(CanSocket, u32)> {
+    let index = interface_index(interface).ok_or_else(|| std::io::Error::from_raw_os_error(libc::ENODEV))?;
+    let socket = CanSocket::open_if(index)?;
+    socket.set_filters(filters)?;
+    socket.set_error_filter_accept_all()?;
+    Ok((socket, index))
+}
+
+/// The interface's index, if it exists.
+fn interface_index(interface: &str) -> Option<u32> {
+    let name = std::ffi::CString::new(interface).ok()?;
+    // SAFETY: `name` is a valid NUL-terminated string for the call's duration.
+    let index = unsafe { libc::if_nametoindex(name.as_ptr()) };
+    (index != 0).then_some(index)
+}
+
+/// Publishes an input frame to every channel it belongs to.
+fn on_frame(
+    plan: &Plan,
+    frame: &CanFrame,
+    slots: &mut [triple_buffer::Input<InputSample>],
+    seq: &mut u64,
+    counters: &Counters,
+) {
+    let data = match frame {
+        CanFrame::Data(f) => f,
+        CanFrame::Error(_) => {
+            counters.bus_errors.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        CanFrame::Remote(_) => return,
+    };
+    let (id, extended) = match data.id() {
+        Id::Standard(s) => (u32::from(s.as_raw()), false),
+        Id::Extended(x) => (x.as_raw(), true),
+    };
+    let payload = data.data();
+    let rx_ns = rt::clock::now_ns();
+    for ch in plan.routes(id, extended) {
+        *seq += 1;
+        let mut buf = [0u8; 8];
+        buf[..payload.len()].copy_from_slice(payload);
+        slots[ch].write(InputSample { seq: *seq, rx_ns, id, extended, len: payload.len() as u8, data: buf });
+    }
+}
+
+/// Sends what the loop produced without waiting: a frame the kernel will
+/// not queue now is dropped and counted. Errors other than a full queue
+/// mean the interface is gone.
+fn send_all(socket: &CanSocket, ring: &mut rtrb::Consumer<OutFrame>, counters: &Counters) -> std::io::Result<()> {
+    while let Ok(f) = ring.pop() {
+        let id: Id = if f.extended {
+            ExtendedId::new(f.id).map(Id::Extended).unwrap_or(Id::Extended(ExtendedId::ZERO))
+        } else {
+            StandardId::new(f.id as u16).map(Id::Standard).unwrap_or(Id::Standard(StandardId::ZERO))
+        };
+        let Some(frame) = CanFrame::new(id, f.payload()) else { continue };
+        match socket.try_write_frame(frame) {
+            Ok(()) => {
+                counters.tx_sent.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(e) if matches!(e.raw_os_error(), Some(libc::ENOBUFS) | Some(libc::EAGAIN)) => {
+                counters.tx_dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                counters.tx_dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            // A downed interface: keep the socket, drop the frame; the
+            // index check notices when the interface is deleted.
+            Err(e) if e.raw_os_error() == Some(libc::ENETDOWN) => {
+                counters.tx_dropped.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(())
+}
+
+fn drain(ring: &mut rtrb::Consumer<OutFrame>) -> u64 {
+    let mut n = 0;
+    while ring.pop().is_ok() {
+        n += 1;
+    }
+    n
+}
+
+fn write_records(w: &mut impl Write, interface: &str, ring: &mut rtrb::Consumer<Recorded>) -> std::io::Result<()> {
+    while let Ok(r) = ring.pop() {
+        write_frame(w, r.t_us, interface, r.id, r.extended, &r.data[..usize::from(r.len)])?;
+    }
+    w.flush()
+}
+
+/// Logged every 10 s at most, and at exit: the counters that grew.
+fn report_counters(c: &Counters) {
+    let ring = c.out_ring_full.swap(0, Ordering::Relaxed);
+    let tx = c.tx_dropped.swap(0, Ordering::Relaxed);
+    let bus = c.bus_errors.swap(0, Ordering::Relaxed);
+    let rec = c.record_ring_full.swap(0, Ordering::Relaxed);
+    if ring + tx + bus + rec > 0 {
+        tracing::warn!(
+            output_ring_full = ring,
+            transmit_dropped = tx,
+            bus_errors = bus,
+            record_dropped = rec,
+            "frames dropped or bus errors in the last period"
+        );
+    }
+}
