@@ -77,6 +77,19 @@ enum Command {
         #[arg(long, value_name = "MESSAGE.SIGNAL")]
         measured: Option<String>,
     },
+    /// The real 1 ms loop on synthetic input, no CAN; reports wake latency
+    /// percentiles and misses as cyclictest does.
+    Latency {
+        /// Configuration file (default: the bundled one).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// How long to run.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Also write the figures as JSON (samples, p50_us, p99_us, p999_us, max_us, missed).
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Load the configuration and DBC, print the resolved plan.
     CheckConfig {
         /// Configuration file (default: the bundled one).
@@ -120,6 +133,9 @@ fn dispatch(command: Command) -> Result<(), CliError> {
             service::replay::run(&args).map(|_| ())
         }
         Command::CheckConfig { config } => service::check_config(config.as_deref()),
+        Command::Latency { config, seconds, json } => {
+            service::latency::run(&service::latency::LatencyArgs { config, seconds, json })
+        }
         Command::Run { config, interface, record } => {
             service::init_daemon_logging();
             service::run::run(&service::run::RunArgs { config, interface, record })
