@@ -1,0 +1,111 @@
+//! The loop allocates nothing after it starts (SPEC.md "The loop", issue 4
+//! item 8): a counting global allocator counts every allocation, and
+//! reallocation, made on the loop thread while it is armed; the loop steps
+//! three models (the bundled channel, the defaults, the stiffest documented
+//! set) through releases and applications, and two statistics publishes,
+//! armed from the first tick after a warm-up until the loop has returned.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::ops::ControlFlow;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use epb_estimator::config::{Config, RtSection};
+use epb_estimator::model::{Model, ModelParams};
+use epb_estimator::rt::{LoopShared, run_loop};
+
+struct Counting;
+
+static ARMED_ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    // const-initialised, no destructor: reading it never allocates.
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if ARMED.try_with(Cell::get).unwrap_or(false) {
+        ARMED_ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+// SAFETY: forwards to System unchanged; counting has no effect on memory.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        count();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+const WARM_UP_TICKS: u64 = 50;
+/// Over two statistics periods (1000 ticks at 1 ms each), so the armed
+/// window includes snapshot publishing as well as plain ticks.
+const ARMED_TICKS: u64 = 2100;
+
+#[test]
+fn the_loop_allocates_nothing_after_start() {
+    let cfg = Config::load_with_env(None, std::iter::empty()).unwrap();
+    // The stiffest documented parameters as well: more substeps per tick.
+    let stiff = ModelParams {
+        pipe_length_m: 0.5,
+        pipe_diameter_mm: 6.0,
+        nozzle1_area_mm2: 50.0,
+        nozzle2_area_mm2: 50.0,
+        ..ModelParams::default()
+    };
+    let mut models: Vec<_> = [cfg.channels[0].model.clone(), ModelParams::default(), stiff]
+        .iter()
+        .map(|p| {
+            let m = Model::new(p).unwrap();
+            let s = m.initial_state(850.0);
+            (m, s)
+        })
+        .collect();
+    // Memory locked as in production (root here; a warning otherwise),
+    // but the normal scheduler: a test must not hog a CPU.
+    let rt = RtSection { period_us: 1000, priority: 0, cpu: None, lock_memory: true };
+    let shared = LoopShared::new();
+
+    let report = std::thread::scope(|s| {
+        s.spawn(|| {
+            let report = run_loop(&rt, &shared, |tick| {
+                if tick.index == WARM_UP_TICKS {
+                    ARMED.with(|a| a.set(true));
+                }
+                let p_epb_kpa = if (tick.index / 500) % 2 == 0 { 850.0 } else { 50.0 };
+                for (m, s) in &mut models {
+                    m.tick(s, p_epb_kpa);
+                }
+                if tick.index + 1 >= WARM_UP_TICKS + ARMED_TICKS {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                }
+            });
+            // Disarmed only after the loop has returned: its exit path counts.
+            ARMED.with(|a| a.set(false));
+            report
+        })
+        .join()
+        .unwrap()
+    });
+
+    assert_eq!(report.ticks, WARM_UP_TICKS + ARMED_TICKS);
+    assert!(shared.stats.snapshot().samples > 0, "statistics were published");
+    assert!(models.iter().all(|(_, s)| s.p_chamber_pa.is_finite()));
+    assert_eq!(ARMED_ALLOCATIONS.load(Ordering::Relaxed), 0, "allocations inside the loop");
+}
