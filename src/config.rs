@@ -47,12 +47,13 @@ pub struct CanSection {
     /// SocketCAN interface for `run`.
     pub interface: String,
     /// DBC files, merged; relative paths are relative to the config file.
-    pub dbc: Vec<PathBuf>,
+    /// Unset: the bundled dbc/epb-estimator.dbc.
+    pub dbc: Option<Vec<PathBuf>>,
 }
 
 impl Default for CanSection {
     fn default() -> Self {
-        CanSection { interface: "can0".into(), dbc: vec![PathBuf::from("../dbc/epb-estimator.dbc")] }
+        CanSection { interface: "can0".into(), dbc: None }
     }
 }
 
@@ -66,11 +67,15 @@ pub struct RtSection {
     /// CPU to pin the loop thread to.
     pub cpu: Option<usize>,
     pub lock_memory: bool,
+    /// How late a wake must be for the next frames to say Overrun. Shorter
+    /// misses are stepped through (model time stays exact) and only
+    /// counted in EPBE_DeadlineMisses. Default: one output period, 10 ms.
+    pub overrun_after_us: u32,
 }
 
 impl Default for RtSection {
     fn default() -> Self {
-        RtSection { period_us: 1000, priority: 80, cpu: None, lock_memory: true }
+        RtSection { period_us: 1000, priority: 80, cpu: None, lock_memory: true, overrun_after_us: 10_000 }
     }
 }
 
@@ -258,14 +263,14 @@ impl Config {
         if !(0..=99).contains(&raw.rt.priority) {
             return Err(invalid(format!("[rt] priority = {} is outside [0, 99]", raw.rt.priority)));
         }
-        if raw.can.dbc.is_empty() {
+        if raw.can.dbc.as_ref().is_some_and(Vec::is_empty) {
             return Err(invalid("[can] dbc lists no DBC file".into()));
         }
-        if raw.channels.is_empty() {
-            return Err(invalid("no [[channels]]: configure at least one channel".into()));
-        }
-        let mut channels = Vec::with_capacity(raw.channels.len());
-        for (i, section) in raw.channels.into_iter().enumerate() {
+        // A file without [[channels]] (a `calibrate` fragment, say) gets the
+        // bundled configuration's channel.
+        let sections = if raw.channels.is_empty() { bundled_channels() } else { raw.channels };
+        let mut channels = Vec::with_capacity(sections.len());
+        for (i, section) in sections.into_iter().enumerate() {
             let at = format!("channels[{i}] ({})", section.name);
             if section.name.trim().is_empty() {
                 return Err(invalid(format!("channels[{i}].name is empty")));
@@ -312,17 +317,31 @@ impl Config {
             })?;
             channels.push(Channel { section, model });
         }
-        let dbc = match base {
-            Some(base) => raw
-                .can
-                .dbc
+        let dbc = match (base, &raw.can.dbc) {
+            (Some(base), Some(files)) => files
                 .iter()
                 .map(|p| DbcSource::File(if p.is_absolute() { p.clone() } else { base.join(p) }))
                 .collect(),
-            None => vec![DbcSource::Bundled],
+            _ => vec![DbcSource::Bundled],
         };
         Ok(Config { origin, can: raw.can, dbc, rt: raw.rt, model: raw.model, channels })
     }
+}
+
+/// The channels of the bundled configuration.
+fn bundled_channels() -> Vec<ChannelSection> {
+    #[derive(Deserialize)]
+    struct Channels {
+        channels: Vec<ChannelSection>,
+    }
+    #[derive(Deserialize)]
+    struct Doc {
+        #[serde(flatten)]
+        c: Channels,
+        #[serde(flatten)]
+        _rest: toml::Table,
+    }
+    toml::from_str::<Doc>(BUNDLED_CONFIG).map(|d| d.c.channels).unwrap_or_default()
 }
 
 /// The `config` crate's messages may span lines; the edge wants one.

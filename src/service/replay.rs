@@ -42,8 +42,9 @@ pub struct ReplaySummary {
 /// The per-tick observer of a replay: the engine before each step.
 pub trait Observer {
     fn tick(&mut self, t_us: u64, engine: &Engine);
-    /// A frame of the log, at the tick it is applied (before [`Observer::tick`]).
-    fn frame(&mut self, _frame: &LogFrame) {}
+    /// Every frame of the log from the first input on, at the tick `tick`
+    /// it is applied at (before [`Observer::tick`] of that tick).
+    fn frame(&mut self, _frame: &LogFrame, _tick: u64) {}
 }
 
 impl Observer for () {
@@ -90,9 +91,9 @@ pub fn replay_log(
         while engine.tick() < due_tick {
             step(&mut engine, start, period_us, &device, out, observer, &mut summary, &mut write_error);
         }
+        observer.frame(&frame, engine.tick());
         if routed {
             summary.input_frames += 1;
-            observer.frame(&frame);
             for ch in 0..engine.plan().channels.len() {
                 let matches = engine.plan().channels[ch].route.matches(frame.id, frame.extended);
                 if matches && engine.offer(ch, frame.payload()).is_err() {

@@ -132,6 +132,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             let mut base_ns = 0u64;
             let mut max_latency_ns = 0u64;
             let ticks_per_second = (1_000_000_000 / period_ns).max(1);
+            let overrun_after_ns = u64::from(rt_section.overrun_after_us) * 1000;
             rt::run_loop(&rt_section, &loop_shared, |tick| {
                 if tick.index == 0 {
                     base_ns = rt::clock::now_ns().saturating_sub(tick.wake_latency_ns);
@@ -160,7 +161,10 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                         }
                     }
                 }
-                if tick.catch_up {
+                // Overrun: the loop fell behind by more than the configured
+                // lateness (one output period by default). Shorter misses are
+                // stepped through exactly and counted in EPBE_DeadlineMisses.
+                if tick.catch_up && tick.wake_latency_ns >= overrun_after_ns {
                     engine.note_overrun();
                 }
                 max_latency_ns = max_latency_ns.max(tick.wake_latency_ns);
@@ -230,10 +234,11 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                 };
                 let reason = loop {
                     tokio::select! {
-                        r = socket.read_frame() => match r {
-                            Ok(frame) => {
+                        r = socket.read_frame_with_timestamp() => match r {
+                            Ok((frame, stamp)) => {
                                 counters.rx_frames.fetch_add(1, Ordering::Relaxed);
-                                on_frame(&plan, &frame, &mut slot_in, &mut seq, &counters);
+                                let rx_ns = monotonic_of(stamp);
+                                on_frame(&plan, &frame, rx_ns, &mut slot_in, &mut seq, &counters);
                             }
                             Err(e) => break e,
                         },
@@ -301,8 +306,23 @@ fn open(interface: &str, filters: &[CanFilter]) -> std::io::Result<(CanSocket, u
     let index = interface_index(interface).ok_or_else(|| std::io::Error::from_raw_os_error(libc::ENODEV))?;
     let socket = CanSocket::open_if(index)?;
     socket.set_filters(filters)?;
+    // Kernel receive timestamps: a frame is applied at the tick of its
+    // arrival on the bus, not of the moment this task got to read it, so a
+    // busy receive task does not shift the input (and candump's capture of
+    // the same frames, replayed, gives the same estimates).
+    socket.set_recv_timestamp(true)?;
     socket.set_error_filter_accept_all()?;
     Ok((socket, index))
+}
+
+/// The kernel's CLOCK_REALTIME receive stamp on the loop's CLOCK_MONOTONIC
+/// time base, with the offset between the clocks read now (so a stepped
+/// wall clock shifts nothing); never later than now.
+fn monotonic_of(stamp: std::time::SystemTime) -> u64 {
+    let now_mono = rt::clock::now_ns();
+    let now_wall = std::time::SystemTime::now();
+    let behind = now_wall.duration_since(stamp).unwrap_or_default().as_nanos() as u64;
+    now_mono.saturating_sub(behind)
 }
 
 /// The interface's index, if it exists.
@@ -317,6 +337,7 @@ fn interface_index(interface: &str) -> Option<u32> {
 fn on_frame(
     plan: &Plan,
     frame: &CanFrame,
+    rx_ns: u64,
     slots: &mut [triple_buffer::Input<InputSample>],
     seq: &mut u64,
     counters: &Counters,
@@ -334,7 +355,6 @@ fn on_frame(
         Id::Extended(x) => (x.as_raw(), true),
     };
     let payload = data.data();
-    let rx_ns = rt::clock::now_ns();
     for ch in plan.routes(id, extended) {
         *seq += 1;
         let mut buf = [0u8; 8];
