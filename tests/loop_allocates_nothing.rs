@@ -1,9 +1,11 @@
 //! The loop allocates nothing after it starts (SPEC.md "The loop", issue 4
 //! item 8): a counting global allocator counts every allocation, and
-//! reallocation, made on the loop thread while it is armed; the loop steps
-//! three models (the bundled channel, the defaults, the stiffest documented
-//! set) through releases and applications, and two statistics publishes,
-//! armed from the first tick after a warm-up until the loop has returned.
+//! reallocation, made on the loop thread while it is armed. The body is
+//! `latency`'s: `run`'s engine on synthetic EPB frames (input checks, the
+//! model, output frames with counter and CRC), plus two more models (the
+//! defaults, the stiffest documented set) through releases and
+//! applications; the loop publishes its statistics twice. Armed from the
+//! first tick after a warm-up until the loop has returned.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -13,6 +15,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use epb_estimator::config::{Config, RtSection};
 use epb_estimator::model::{Model, ModelParams};
 use epb_estimator::rt::{LoopShared, run_loop};
+use epb_estimator::service::latency::SyntheticLoad;
 
 struct Counting;
 
@@ -67,7 +70,8 @@ fn the_loop_allocates_nothing_after_start() {
         nozzle2_area_mm2: 50.0,
         ..ModelParams::default()
     };
-    let mut models: Vec<_> = [cfg.channels[0].model.clone(), ModelParams::default(), stiff]
+    let mut load = SyntheticLoad::new(&cfg, u64::MAX).unwrap();
+    let mut models: Vec<_> = [ModelParams::default(), stiff]
         .iter()
         .map(|p| {
             let m = Model::new(p).unwrap();
@@ -77,7 +81,7 @@ fn the_loop_allocates_nothing_after_start() {
         .collect();
     // Memory locked as in production (root here; a warning otherwise),
     // but the normal scheduler: a test must not hog a CPU.
-    let rt = RtSection { period_us: 1000, priority: 0, cpu: None, lock_memory: true };
+    let rt = RtSection { period_us: 1000, priority: 0, cpu: None, lock_memory: true, ..RtSection::default() };
     let shared = LoopShared::new();
 
     let report = std::thread::scope(|s| {
@@ -86,6 +90,7 @@ fn the_loop_allocates_nothing_after_start() {
                 if tick.index == WARM_UP_TICKS {
                     ARMED.with(|a| a.set(true));
                 }
+                let _ = load.tick(tick);
                 let p_epb_kpa = if (tick.index / 500) % 2 == 0 { 850.0 } else { 50.0 };
                 for (m, s) in &mut models {
                     m.tick(s, p_epb_kpa);
@@ -107,5 +112,6 @@ fn the_loop_allocates_nothing_after_start() {
     assert_eq!(report.ticks, WARM_UP_TICKS + ARMED_TICKS);
     assert!(shared.stats.snapshot().samples > 0, "statistics were published");
     assert!(models.iter().all(|(_, s)| s.p_chamber_pa.is_finite()));
+    assert!(load.frames_out() > 2 * ARMED_TICKS / 10, "the engine encoded its output frames");
     assert_eq!(ARMED_ALLOCATIONS.load(Ordering::Relaxed), 0, "allocations inside the loop");
 }

@@ -89,7 +89,13 @@ fn ready_after_the_first_tick_watchdog_only_while_ticking_stopping_at_shutdown()
     let looper = {
         let (shared, mode) = (shared.clone(), mode.clone());
         std::thread::spawn(move || {
-            let rt = RtSection { period_us: 1000, priority: 0, cpu: None, lock_memory: false };
+            let rt = RtSection {
+                period_us: 1000,
+                priority: 0,
+                cpu: None,
+                lock_memory: false,
+                ..RtSection::default()
+            };
             run_loop(&rt, &shared, |_| {
                 // HOLD and STALL block inside the tick: progress stops.
                 while mode.load(Ordering::Acquire) != RUN && !shared.stop.load(Ordering::Acquire) {

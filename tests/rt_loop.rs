@@ -16,7 +16,7 @@ const PERIOD_US: u32 = 1000;
 /// The normal scheduler and no mlockall: the loop's logic is the same, and
 /// a test must not hog a CPU or lock the test process's memory.
 fn rt() -> RtSection {
-    RtSection { period_us: PERIOD_US, priority: 0, cpu: None, lock_memory: false }
+    RtSection { period_us: PERIOD_US, priority: 0, cpu: None, lock_memory: false, ..RtSection::default() }
 }
 
 fn assert_consecutive(ticks: &[LoopTick]) {

@@ -156,7 +156,8 @@ fn errno() -> i32 {
     io::Error::last_os_error().raw_os_error().unwrap_or(0)
 }
 
-fn set_fifo(priority: i32) -> Result<(), i32> {
+/// SCHED_FIFO at `priority` for the calling thread; the error number on failure.
+pub fn set_fifo(priority: i32) -> Result<(), i32> {
     let param = libc::sched_param { sched_priority: priority };
     // SAFETY: the calling thread's own handle and a valid sched_param;
     // pthread_setschedparam returns the error number.
@@ -235,7 +236,8 @@ mod tests {
 
     #[test]
     fn priority_zero_runs_under_the_normal_scheduler_without_warnings() {
-        let rt = RtSection { period_us: 1000, priority: 0, cpu: None, lock_memory: false };
+        let rt =
+            RtSection { period_us: 1000, priority: 0, cpu: None, lock_memory: false, ..RtSection::default() };
         let setup = std::thread::spawn(move || setup_current_thread(&rt)).join().unwrap();
         assert_eq!(setup.scheduling, Scheduling::Normal);
         assert!(!setup.memory_locked);
@@ -244,7 +246,13 @@ mod tests {
 
     #[test]
     fn an_impossible_cpu_is_a_warning_not_an_error() {
-        let rt = RtSection { period_us: 1000, priority: 0, cpu: Some(100_000), lock_memory: false };
+        let rt = RtSection {
+            period_us: 1000,
+            priority: 0,
+            cpu: Some(100_000),
+            lock_memory: false,
+            ..RtSection::default()
+        };
         let setup = std::thread::spawn(move || setup_current_thread(&rt)).join().unwrap();
         assert_eq!(setup.cpu, None);
         assert!(matches!(setup.warnings[..], [RtWarning::NotPinned { cpu: 100_000, .. }]));
