@@ -9,22 +9,22 @@
 //!
 //! What is measured is the wake latency (now − deadline, once per wake),
 //! exactly as cyclictest measures it, while the loop does the estimator's
-//! work: every configured channel's model is stepped each tick with an EPB
-//! pressure that steps 850 ↔ 50 kPa every 2 s, so the model goes through
-//! all its regimes (choked and laminar flow, every piston phase).
-//!
-//! The work of one tick is [`SyntheticLoad::tick`], one small function:
-//! when `service::engine` carries the per-channel input handling and frame
-//! encoding of `run`, that is the body to step here instead.
+//! whole work: `run`'s engine ([`crate::service::engine`]) checks an input
+//! frame per channel every 10 ms, steps every configured channel's model
+//! and encodes the output frames, which are counted instead of sent. The
+//! synthetic EPB pressure steps 850 ↔ 50 kPa every 2 s, so the model goes
+//! through all its regimes (choked and laminar flow, every piston phase).
+//! The work of one tick is one small function, [`SyntheticLoad::tick`].
 
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 
+use crate::can::plan::{MAX_FRAME, Plan};
 use crate::config::Config;
 use crate::error::CliError;
-use crate::model::{Model, State};
 use crate::rt::{LatencySnapshot, LoopShared, LoopThread, LoopTick, Scheduling, ThreadSetup};
 use crate::service::config_error;
+use crate::service::engine::{Engine, LoopHealth, Status};
 
 /// Arguments of `latency`.
 #[derive(Clone, Debug)]
@@ -59,6 +59,8 @@ pub struct LatencyRun {
     pub tid: i32,
     pub period_us: u32,
     pub channels: usize,
+    /// Frames the engine produced (and a daemon would have sent).
+    pub frames_out: u64,
     pub stats: LatencySnapshot,
 }
 
@@ -105,64 +107,120 @@ pub fn measure(cfg: &Config, seconds: f64) -> Result<LatencyRun, CliError> {
             .join()
             .map_err(|_| CliError::new(crate::error::exit::SOFTWARE, "the loop thread panicked"))
     })?;
+    if let Some(ch) = (0..load.channels()).find(|&ch| load.engine().view(ch).status != Status::Valid) {
+        // The synthetic input is valid by construction: otherwise the run
+        // measured something else than the estimator at work.
+        return Err(CliError::config(format!(
+            "{}: channel {}: the engine did not accept the synthetic input ({:?})",
+            cfg.origin,
+            cfg.channels[ch].section.name,
+            load.engine().view(ch).status
+        )));
+    }
     Ok(LatencyRun {
         stats: report.snapshot(),
         setup: report.setup,
         tid,
         period_us,
         channels: load.channels(),
+        frames_out: load.frames_out(),
     })
 }
 
-/// The work of one tick in `latency`: every channel's model stepped on
-/// the synthetic EPB pressure. Nothing here allocates.
+/// The work of one tick in `latency`: `run`'s engine — input checks, every
+/// channel's model, the output frames with counter and CRC — fed with
+/// synthetic EPB frames every [`INPUT_PERIOD_MS`]. The frames it would send
+/// are counted, not sent. Nothing here allocates.
 pub struct SyntheticLoad {
-    circuits: Vec<(Model, State)>,
+    engine: Engine,
+    /// Per channel, the input frame at 850 kPa and at 50 kPa.
+    inputs: Vec<([u8; MAX_FRAME], [u8; MAX_FRAME], usize)>,
     ticks_per_half_cycle: u64,
+    ticks_per_input: u64,
+    ticks_per_health: u64,
     ticks: u64,
+    max_latency_ns: u64,
+    frames_out: u64,
 }
 
+/// How often the synthetic EPB module sends its pressure.
+pub const INPUT_PERIOD_MS: u64 = 10;
+
 impl SyntheticLoad {
-    /// One model per configured channel, starting at rest at 850 kPa;
-    /// the loop is to run `ticks` ticks.
+    /// The engine of the configuration's CAN plan; the loop is to run
+    /// `ticks` ticks.
     pub fn new(cfg: &Config, ticks: u64) -> Result<SyntheticLoad, CliError> {
-        let circuits = cfg
+        let plan = Plan::compile(cfg).map_err(config_error)?;
+        let inputs = plan
             .channels
             .iter()
             .map(|c| {
-                let model = Model::new(&c.model).map_err(|e| {
-                    CliError::config(format!("{}: channel {}: {e}", cfg.origin, c.section.name))
-                })?;
-                let state = model.initial_state(P_HIGH_KPA);
-                Ok((model, state))
+                let mut high = [0u8; MAX_FRAME];
+                let mut low = [0u8; MAX_FRAME];
+                c.input.encode(P_HIGH_KPA, &mut high[..c.input_len]);
+                c.input.encode(P_LOW_KPA, &mut low[..c.input_len]);
+                (high, low, c.input_len)
             })
-            .collect::<Result<Vec<_>, CliError>>()?;
-        let ticks_per_half_cycle = ((HALF_CYCLE_S * 1e6 / f64::from(cfg.rt.period_us)) as u64).max(1);
-        Ok(SyntheticLoad { circuits, ticks_per_half_cycle, ticks })
+            .collect();
+        let period_us = u64::from(plan.period_us.max(1));
+        Ok(SyntheticLoad {
+            engine: Engine::new(plan),
+            inputs,
+            ticks_per_half_cycle: ((HALF_CYCLE_S * 1e6) as u64 / period_us).max(1),
+            ticks_per_input: (INPUT_PERIOD_MS * 1000 / period_us).max(1),
+            ticks_per_health: (1_000_000 / period_us).max(1),
+            ticks,
+            max_latency_ns: 0,
+            frames_out: 0,
+        })
     }
 
     pub fn channels(&self) -> usize {
-        self.circuits.len()
+        self.inputs.len()
     }
 
     /// The EPB pressure at tick `index`: 850 kPa for 2 s, 50 kPa for 2 s, ….
     pub fn p_epb_kpa(&self, index: u64) -> f64 {
-        if (index / self.ticks_per_half_cycle).is_multiple_of(2) { P_HIGH_KPA } else { P_LOW_KPA }
+        if self.high_at(index) { P_HIGH_KPA } else { P_LOW_KPA }
     }
 
-    /// One tick of every channel; breaks after the last tick.
+    fn high_at(&self, index: u64) -> bool {
+        (index / self.ticks_per_half_cycle).is_multiple_of(2)
+    }
+
+    /// One tick of the engine; breaks after the last tick.
     #[inline]
     pub fn tick(&mut self, tick: LoopTick) -> ControlFlow<()> {
-        let p_epb_kpa = self.p_epb_kpa(tick.index);
-        for (model, state) in &mut self.circuits {
-            model.tick(state, p_epb_kpa);
+        if tick.index.is_multiple_of(self.ticks_per_input) {
+            let high = self.high_at(tick.index);
+            for (ch, (hi, lo, len)) in self.inputs.iter().enumerate() {
+                let frame = if high { hi } else { lo };
+                let _ = self.engine.offer(ch, &frame[..*len]);
+            }
+        }
+        self.max_latency_ns = self.max_latency_ns.max(tick.wake_latency_ns);
+        let health = LoopHealth {
+            deadline_misses: tick.missed_total,
+            max_latency_us: self.max_latency_ns.div_ceil(1000),
+        };
+        let frames_out = &mut self.frames_out;
+        self.engine.step(health, &mut |_, f| {
+            std::hint::black_box(f);
+            *frames_out += 1;
+        });
+        if (tick.index + 1).is_multiple_of(self.ticks_per_health) {
+            self.max_latency_ns = 0;
         }
         if tick.index + 1 >= self.ticks { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
     }
 
-    /// The states, in channel order (for tests).
-    pub fn states(&self) -> impl Iterator<Item = &State> {
-        self.circuits.iter().map(|(_, s)| s)
+    /// Output frames the engine produced.
+    pub fn frames_out(&self) -> u64 {
+        self.frames_out
+    }
+
+    pub fn engine(&self) -> &Engine {
+        &self.engine
     }
 }
 
@@ -183,7 +241,7 @@ pub fn summary(r: &LatencyRun) -> String {
         "T: 0 ({:5}) P:{:2} I:{} C:{:7} Min:{:7} Act:{:5} Avg:{:5} Max:{:8}\n\
          Percentiles (us): p50 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}\n\
          Missed deadlines: {} of {} ticks\n\
-         Loop: {}, memory {}, cpu {}, {} channel(s)\n",
+         Loop: {}, memory {}, cpu {}, {} channel(s), {} frames encoded\n",
         r.tid,
         priority,
         r.period_us,
@@ -205,6 +263,7 @@ pub fn summary(r: &LatencyRun) -> String {
         if r.setup.memory_locked { "locked" } else { "not locked" },
         r.setup.cpu.map_or("any".to_string(), |c| c.to_string()),
         r.channels,
+        r.frames_out,
     )
 }
 
@@ -254,6 +313,8 @@ mod tests {
     fn a_short_run_reports_every_tick_and_spec_keys() {
         let r = measure(&quiet_config(), 0.05).unwrap();
         assert_eq!(r.stats.ticks, 50);
+        // EPBE_Pressure and EPBE_Mechanics every 10 ms, EPBE_Health at tick 0.
+        assert_eq!(r.frames_out, 5 * 2 + 1);
         assert!(r.stats.samples >= 1 && r.stats.samples <= 50);
         let j = json(&r);
         for key in ["samples", "p50_us", "p99_us", "p999_us", "max_us", "missed"] {
