@@ -2,17 +2,23 @@
 //! period on the realtime loop thread (SPEC.md "The loop", "Service").
 //!
 //! ```text
-//!  SocketCAN ──rx task──▶ triple buffer per channel ──▶ loop thread (rt)
-//!  (kernel filters:       (newest frame + its            Engine::offer/step
-//!   input IDs only)        receive time)                    │
-//!  SocketCAN ◀──tx task── rtrb ring of OutFrame ◀───────────┘
-//!  record file ◀─writer── rtrb ring of consumed inputs ◀────┘
+//!  SocketCAN ──rx thread──▶ triple buffer per channel ──▶ loop thread (rt)
+//!  (kernel filters:         (the newest frames, with         Engine::offer/step
+//!   input IDs only)          kernel receive stamps)             │
+//!  SocketCAN ◀──tx task──── rtrb ring of OutFrame ◀─────────────┘
+//!  record file ◀─writer──── rtrb ring of consumed inputs ◀──────┘
 //! ```
 //!
-//! The async side (tokio, one thread) receives, matches frames to channels
-//! and publishes the newest one per channel with its receive time. The loop
-//! applies a frame at the first tick whose time is at or after that
-//! receive time, emits what is due, and pushes frames into the output ring;
+//! The receive side (tokio on a thread of its own, one SCHED_FIFO step
+//! above the loop when permitted) matches frames to channels and publishes,
+//! per channel, the newest frame together with the few before it, each
+//! with its kernel receive stamp. The loop applies each frame at the first
+//! tick whose time is at or after that stamp, in order, so the newest frame
+//! at a tick holds. Receiving above the loop's priority means that after a
+//! stall (a VM descheduled, an SMI) the frames that came in meanwhile are
+//! handed over before the loop steps through the missed ticks, and land on
+//! their own ticks, as `replay` of a capture puts them. The loop then emits
+//! what is due and pushes frames into the output ring;
 //! if the ring is full the frame is counted and dropped. The transmit task
 //! never blocks on the socket either: a frame the kernel will not queue is
 //! counted and dropped. A missing or vanished interface is reopened with
@@ -53,6 +59,28 @@ struct InputSample {
     extended: bool,
     len: u8,
     data: [u8; 8],
+}
+
+/// How many of a channel's newest frames the slot carries: enough for the
+/// 10 ms input to survive a stall of several tens of milliseconds.
+const WINDOW: usize = 8;
+
+/// The slot's value: a channel's newest frames, oldest first.
+#[derive(Clone, Copy, Debug, Default)]
+struct InputWindow {
+    len: usize,
+    samples: [InputSample; WINDOW],
+}
+
+impl InputWindow {
+    fn push(&mut self, s: InputSample) {
+        if self.len == WINDOW {
+            self.samples.copy_within(1.., 0);
+            self.len -= 1;
+        }
+        self.samples[self.len] = s;
+        self.len += 1;
+    }
 }
 
 /// A consumed input frame for `--record`: the tick's time and the frame.
@@ -102,11 +130,14 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         config = %config.origin,
         "epb-estimator starting"
     );
+    let software = |what: &str, e: &dyn std::fmt::Display| {
+        CliError::new(crate::error::exit::SOFTWARE, format!("cannot start the {what}: {e}"))
+    };
 
     let shared = Arc::new(LoopShared::new());
     let counters = Arc::new(Counters::default());
-    let (mut slot_in, mut slot_out): (Vec<_>, Vec<_>) =
-        plan.channels.iter().map(|_| triple_buffer::triple_buffer(&InputSample::default())).unzip();
+    let (slot_in, mut slot_out): (Vec<_>, Vec<_>) =
+        plan.channels.iter().map(|_| triple_buffer::triple_buffer(&InputWindow::default())).unzip();
     let (mut out_tx, mut out_rx) = rtrb::RingBuffer::<OutFrame>::new(OUT_RING);
     let (mut rec_tx, mut rec_rx) = rtrb::RingBuffer::<Recorded>::new(RECORD_RING);
     let recording = record.is_some();
@@ -127,8 +158,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         .spawn(move || {
             let period_ns = u64::from(loop_plan.period_us) * 1000;
             let mut engine = Engine::new(loop_plan);
-            let mut last_seq = vec![0u64; slot_out.len()];
-            let mut pending: Vec<Option<InputSample>> = vec![None; slot_out.len()];
+            let mut applied = vec![0u64; slot_out.len()];
             let mut base_ns = 0u64;
             let mut max_latency_ns = 0u64;
             let ticks_per_second = (1_000_000_000 / period_ns).max(1);
@@ -140,17 +170,18 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                 // The tick's time: its deadline on the grid.
                 let t_ns = base_ns + tick.index * period_ns;
                 for (ch, out) in slot_out.iter_mut().enumerate() {
-                    if out.update() {
-                        let s = *out.output_buffer();
-                        if s.seq != last_seq[ch] {
-                            last_seq[ch] = s.seq;
-                            pending[ch] = Some(s);
+                    out.update();
+                    let window = out.output_buffer();
+                    // Each frame at the first tick at or after its stamp, in
+                    // order: the newest one at this tick holds.
+                    for s in &window.samples[..window.len] {
+                        if s.seq <= applied[ch] {
+                            continue;
                         }
-                    }
-                    if let Some(s) = pending[ch]
-                        && s.rx_ns <= t_ns
-                    {
-                        pending[ch] = None;
+                        if s.rx_ns > t_ns {
+                            break;
+                        }
+                        applied[ch] = s.seq;
                         let _ = engine.offer(ch, &s.data[..usize::from(s.len)]);
                         if recording {
                             let t_us = ((i128::from(t_ns) + realtime_offset_ns).max(0) / 1000) as u64;
@@ -181,90 +212,29 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                 ControlFlow::Continue(())
             })
         })
-        .map_err(|e| CliError::new(crate::error::exit::SOFTWARE, format!("cannot start the loop thread: {e}")))?;
-    let supervisor = super::notify::spawn_supervisor(shared.clone())
-        .map_err(|e| CliError::new(crate::error::exit::SOFTWARE, format!("cannot start the notifier: {e}")))?;
+        .map_err(|e| software("loop thread", &e))?;
+    let supervisor = super::notify::spawn_supervisor(shared.clone()).map_err(|e| software("notifier", &e))?;
+
+    // The receive thread: one step above the loop, so that what arrived
+    // during a stall is handed over before the loop catches up.
+    let rx_priority = (config.rt.priority > 0).then(|| (config.rt.priority + 1).min(99));
+    let rx = {
+        let (plan, shared, counters, interface) = (plan.clone(), shared.clone(), counters.clone(), interface.clone());
+        std::thread::Builder::new()
+            .name("epb-rx".into())
+            .spawn(move || receive_thread(plan, interface, slot_in, rx_priority, shared, counters))
+            .map_err(|e| software("receive thread", &e))?
+    };
 
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
-        .map_err(|e| CliError::new(crate::error::exit::SOFTWARE, format!("cannot start tokio: {e}")))?;
-    let filters: Vec<CanFilter> = plan
-        .channels
-        .iter()
-        .map(|c| {
-            let (id, mask) = c.route.filter();
-            if c.route.extended {
-                CanFilter::new(id | libc::CAN_EFF_FLAG, mask | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG)
-            } else {
-                CanFilter::new(id, mask | libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG)
-            }
-        })
-        .collect();
+        .map_err(|e| software("async runtime", &e))?;
     let stop_shared = shared.clone();
     let io_result: Result<(), CliError> = runtime.block_on(async {
         let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-            .map_err(|e| CliError::new(crate::error::exit::SOFTWARE, format!("cannot handle SIGTERM: {e}")))?;
-        let bus = async {
-            let mut backoff = BACKOFF_MIN;
-            let mut seq = 0u64;
-            let mut tick = tokio::time::interval(Duration::from_micros(u64::from(plan.period_us)));
-            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-            let mut last_report = std::time::Instant::now();
-            let mut last_check = std::time::Instant::now();
-            loop {
-                let (socket, ifindex) = match open(&interface, &filters) {
-                    Ok(opened) => {
-                        tracing::info!(interface, "CAN interface open");
-                        backoff = BACKOFF_MIN;
-                        opened
-                    }
-                    Err(e) => {
-                        if backoff == BACKOFF_MIN {
-                            tracing::warn!(interface, "cannot open the CAN interface ({e}); retrying with backoff");
-                        }
-                        // Drain the output ring meanwhile: frames for a missing
-                        // bus are dropped, and counted.
-                        let dropped = drain(&mut out_rx);
-                        counters.tx_dropped.fetch_add(dropped, Ordering::Relaxed);
-                        tokio::time::sleep(backoff).await;
-                        backoff = (backoff * 2).min(BACKOFF_MAX);
-                        continue;
-                    }
-                };
-                let reason = loop {
-                    tokio::select! {
-                        r = socket.read_frame_with_timestamp() => match r {
-                            Ok((frame, stamp)) => {
-                                counters.rx_frames.fetch_add(1, Ordering::Relaxed);
-                                let rx_ns = monotonic_of(stamp);
-                                on_frame(&plan, &frame, rx_ns, &mut slot_in, &mut seq, &counters);
-                            }
-                            Err(e) => break e,
-                        },
-                        _ = tick.tick() => {
-                            if let Err(e) = send_all(&socket, &mut out_rx, &counters) {
-                                break e;
-                            }
-                            // A deleted interface does not always fail the read:
-                            // check that the name still means the same index.
-                            if last_check.elapsed() >= Duration::from_millis(100) {
-                                last_check = std::time::Instant::now();
-                                if interface_index(&interface) != Some(ifindex) {
-                                    break std::io::Error::from_raw_os_error(libc::ENODEV);
-                                }
-                            }
-                            if last_report.elapsed() >= Duration::from_secs(10) {
-                                last_report = std::time::Instant::now();
-                                report_counters(&counters);
-                            }
-                        }
-                    }
-                };
-                tracing::warn!(interface, "CAN interface lost ({reason}); reopening");
-                tokio::time::sleep(BACKOFF_MIN).await;
-            }
-        };
+            .map_err(|e| software("SIGTERM handler", &e))?;
+        let transmit = transmit(&interface, plan.period_us, &mut out_rx, &counters);
         let writer = async {
             let Some((w, path)) = record.as_mut() else { return std::future::pending::<Result<(), CliError>>().await };
             let mut every = tokio::time::interval(Duration::from_millis(20));
@@ -274,7 +244,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             }
         };
         tokio::select! {
-            _ = bus => Ok(()),
+            _ = transmit => Ok(()),
             r = writer => r,
             _ = tokio::signal::ctrl_c() => { tracing::info!("SIGINT: stopping"); Ok(()) }
             _ = sigterm.recv() => { tracing::info!("SIGTERM: stopping"); Ok(()) }
@@ -283,6 +253,9 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     stop_shared.request_stop();
     let report = loop_thread.join();
     let _ = supervisor.join();
+    // The receive thread notices the stop within 50 ms, but nothing waits
+    // for it: what it would still read has no loop left to go to.
+    drop(rx);
     if let Some((w, path)) = record.as_mut() {
         write_records(w, &interface, &mut rec_rx)
             .and_then(|_| w.flush())
@@ -300,6 +273,135 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         );
     }
     io_result
+}
+
+/// The receive thread: its own current-thread runtime, SCHED_FIFO at
+/// `priority` when permitted; opens the interface (and reopens it with
+/// backoff when it goes away) until the loop is asked to stop.
+fn receive_thread(
+    plan: Plan,
+    interface: String,
+    mut slots: Vec<triple_buffer::Input<InputWindow>>,
+    priority: Option<i32>,
+    shared: Arc<LoopShared>,
+    counters: Arc<Counters>,
+) {
+    if let Some(p) = priority
+        && let Err(errno) = rt::thread::set_fifo(p)
+    {
+        tracing::warn!(
+            "receive thread: SCHED_FIFO {p} not permitted ({}); inputs that arrive while the loop \
+             catches up after a stall will be applied late",
+            std::io::Error::from_raw_os_error(errno)
+        );
+    }
+    let Ok(runtime) = tokio::runtime::Builder::new_current_thread().enable_all().build() else {
+        tracing::error!("receive thread: cannot start its runtime; no input will be read");
+        return;
+    };
+    let filters: Vec<CanFilter> = plan
+        .channels
+        .iter()
+        .map(|c| {
+            let (id, mask) = c.route.filter();
+            let flags = libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG;
+            if c.route.extended { CanFilter::new(id | libc::CAN_EFF_FLAG, mask | flags) } else { CanFilter::new(id, mask | flags) }
+        })
+        .collect();
+    let mut windows = vec![InputWindow::default(); slots.len()];
+    let mut seq = 0u64;
+    runtime.block_on(async {
+        let mut backoff = BACKOFF_MIN;
+        let mut check = tokio::time::interval(Duration::from_millis(50));
+        while !shared.stop.load(Ordering::Acquire) {
+            let (socket, ifindex) = match open(&interface, &filters) {
+                Ok(opened) => {
+                    tracing::info!(interface, "CAN interface open");
+                    backoff = BACKOFF_MIN;
+                    opened
+                }
+                Err(e) => {
+                    if backoff == BACKOFF_MIN {
+                        tracing::warn!(interface, "cannot open the CAN interface ({e}); retrying with backoff");
+                    }
+                    tokio::time::sleep(backoff).await;
+                    backoff = (backoff * 2).min(BACKOFF_MAX);
+                    continue;
+                }
+            };
+            let reason = loop {
+                tokio::select! {
+                    r = socket.read_frame_with_timestamp() => match r {
+                        Ok((frame, stamp)) => {
+                            counters.rx_frames.fetch_add(1, Ordering::Relaxed);
+                            let rx_ns = monotonic_of(stamp);
+                            on_frame(&plan, &frame, rx_ns, &mut windows, &mut slots, &mut seq, &counters);
+                        }
+                        Err(e) => break Some(e),
+                    },
+                    _ = check.tick() => {
+                        if shared.stop.load(Ordering::Acquire) {
+                            break None;
+                        }
+                        // A deleted interface does not always fail the read:
+                        // check that the name still means the same index.
+                        if interface_index(&interface) != Some(ifindex) {
+                            break Some(std::io::Error::from_raw_os_error(libc::ENODEV));
+                        }
+                    }
+                }
+            };
+            let Some(reason) = reason else { break };
+            tracing::warn!(interface, "CAN interface lost ({reason}); reopening");
+            tokio::time::sleep(BACKOFF_MIN).await;
+        }
+    });
+}
+
+/// The transmit task: every period, sends what the loop produced, on a
+/// socket of its own that receives nothing; reopened like the receiver's.
+async fn transmit(interface: &str, period_us: u32, ring: &mut rtrb::Consumer<OutFrame>, counters: &Counters) {
+    let mut backoff = BACKOFF_MIN;
+    let mut tick = tokio::time::interval(Duration::from_micros(u64::from(period_us)));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last_report = std::time::Instant::now();
+    loop {
+        let opened = CanSocket::open(interface).and_then(|s| {
+            s.set_filter_drop_all()?;
+            Ok(s)
+        });
+        let (socket, ifindex) = match (opened, interface_index(interface)) {
+            (Ok(s), Some(index)) => {
+                backoff = BACKOFF_MIN;
+                (s, index)
+            }
+            _ => {
+                // Frames for a missing bus are dropped, and counted.
+                counters.tx_dropped.fetch_add(drain(ring), Ordering::Relaxed);
+                tokio::time::sleep(backoff).await;
+                backoff = (backoff * 2).min(BACKOFF_MAX);
+                continue;
+            }
+        };
+        let mut last_check = std::time::Instant::now();
+        loop {
+            tick.tick().await;
+            if send_all(&socket, ring, counters).is_err() {
+                break;
+            }
+            if last_check.elapsed() >= Duration::from_millis(100) {
+                last_check = std::time::Instant::now();
+                if interface_index(interface) != Some(ifindex) {
+                    break;
+                }
+            }
+            if last_report.elapsed() >= Duration::from_secs(10) {
+                last_report = std::time::Instant::now();
+                report_counters(counters);
+            }
+        }
+        tokio::time::sleep(BACKOFF_MIN).await;
+    }
 }
 
 fn open(interface: &str, filters: &[CanFilter]) -> std::io::Result<(CanSocket, u32)> {
@@ -333,12 +435,14 @@ fn interface_index(interface: &str) -> Option<u32> {
     (index != 0).then_some(index)
 }
 
-/// Publishes an input frame to every channel it belongs to.
+/// Publishes an input frame, with the channel's few before it, to every
+/// channel it belongs to.
 fn on_frame(
     plan: &Plan,
     frame: &CanFrame,
     rx_ns: u64,
-    slots: &mut [triple_buffer::Input<InputSample>],
+    windows: &mut [InputWindow],
+    slots: &mut [triple_buffer::Input<InputWindow>],
     seq: &mut u64,
     counters: &Counters,
 ) {
@@ -359,7 +463,8 @@ fn on_frame(
         *seq += 1;
         let mut buf = [0u8; 8];
         buf[..payload.len()].copy_from_slice(payload);
-        slots[ch].write(InputSample { seq: *seq, rx_ns, id, extended, len: payload.len() as u8, data: buf });
+        windows[ch].push(InputSample { seq: *seq, rx_ns, id, extended, len: payload.len() as u8, data: buf });
+        slots[ch].write(windows[ch]);
     }
 }
 
