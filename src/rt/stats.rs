@@ -19,9 +19,9 @@
 //! ever needs the newest value.
 //!
 //! The percentiles are computed in the loop at publish time, once a
-//! second: a chunked scan of the populated part of the histogram, a few
-//! microseconds, after the tick and before the next sleep, so it delays
-//! no wake.
+//! second: a chunked scan of the populated part of the histogram, about
+//! 15 µs with a tail to 2 ms (benches/rt_stats.rs; recording is ~10 ns),
+//! after the tick and before the next sleep, so it delays no wake.
 
 use std::sync::atomic::{AtomicU64, Ordering, fence};
 
