@@ -1,5 +1,5 @@
 //! `latency` (SPEC.md "Commands"): the real 1 ms loop — the same thread
-//! setup, deadlines, statistics and [`run_loop`](crate::rt) as `run` —
+//! setup, deadlines and statistics ([`crate::rt`]) as `run` —
 //! on synthetic input and without CAN, reported the way cyclictest
 //! reports, so that an integrator can qualify a gateway before the truck:
 //!
@@ -45,8 +45,8 @@ impl Default for LatencyArgs {
 /// `--seconds` when not given.
 pub const DEFAULT_SECONDS: f64 = 10.0;
 
-/// The synthetic EPB input: 850 kPa (parked… released) and 50 kPa,
-/// alternating every this many seconds.
+/// The synthetic EPB input: 850 kPa (spring brake released) and 50 kPa
+/// (applied), alternating every this many seconds.
 const HALF_CYCLE_S: f64 = 2.0;
 const P_HIGH_KPA: f64 = 850.0;
 const P_LOW_KPA: f64 = 50.0;
