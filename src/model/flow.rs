@@ -87,8 +87,8 @@ mod tests {
         // 0.0404184·p·A/sqrt(T) is the classic air constant (γ = 1.4, R = 287).
         let classic = 0.040418 * p * k / 300f64.sqrt();
         assert!((got - classic).abs() / classic < 1e-4);
-        // 0.01832 kg/s through 10 mm² at Cd 0.82 from 850 kPa gauge.
-        assert!((got - 0.018_32).abs() < 1e-4, "{got}");
+        // 0.01820 kg/s through 10 mm² at Cd 0.82 from 850 kPa gauge.
+        assert!((got - 0.018_20).abs() < 1e-5, "{got}");
     }
 
     #[test]

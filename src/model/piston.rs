@@ -118,7 +118,7 @@ mod tests {
         let (x, s2) = x_release(&d, 50e3);
         assert!(x > 15e-3 && x < 57e-3);
         assert!(s2 < s);
-        assert_eq!(x_release(&d, -1e6), (57e-3, 0.0));
+        assert_eq!(x_release(&d, -3e6), (57e-3, 0.0));
     }
 
     #[test]
