@@ -2,7 +2,7 @@
 //! reader and written in the same form, so canplayer replays what we write
 //! and cantools decodes it.
 
-use std::io::{BufReader, Write};
+use std::io::Write;
 
 use socketcan::dump::{ParseError, Reader};
 use socketcan::{CanAnyFrame, EmbeddedFrame, Id};
@@ -36,7 +36,6 @@ pub struct LogError {
 pub struct LogReader<'a> {
     name: String,
     bytes: &'a [u8],
-    reader: Reader<BufReader<&'a [u8]>>,
     /// Start of the line the reader reads next, and its number.
     pos: usize,
     line: usize,
@@ -45,7 +44,7 @@ pub struct LogReader<'a> {
 
 impl<'a> LogReader<'a> {
     pub fn new(name: &str, bytes: &'a [u8]) -> LogReader<'a> {
-        LogReader { name: name.to_string(), bytes, reader: Reader::from_reader(bytes), pos: 0, line: 0, device: None }
+        LogReader { name: name.to_string(), bytes, pos: 0, line: 0, device: None }
     }
 
     /// The interface name of the first record.
@@ -58,31 +57,46 @@ impl<'a> LogReader<'a> {
         self.pos
     }
 
-    /// The line the reader just consumed, advancing our own cursor in step.
-    fn advance(&mut self) -> &'a str {
+    /// The next line, with its newline, advancing the cursor.
+    fn advance(&mut self) -> &'a [u8] {
         let rest = &self.bytes[self.pos..];
         let end = rest.iter().position(|&b| b == b'\n').map_or(rest.len(), |n| n + 1);
         self.pos += end;
         self.line += 1;
-        std::str::from_utf8(&rest[..end]).unwrap_or("")
+        &rest[..end]
+    }
+
+    fn error(&self, what: String) -> LogError {
+        LogError { file: self.name.clone(), line: self.line, what }
     }
 
     /// The next data frame; remote and error frames are skipped, blank lines
     /// too. A malformed line is an error naming the line and the fault.
     pub fn next_frame(&mut self) -> Result<Option<LogFrame>, LogError> {
         loop {
-            let record = self.reader.next_record();
-            if self.pos >= self.bytes.len() && matches!(record, Ok(None)) {
+            if self.pos >= self.bytes.len() {
                 return Ok(None);
             }
-            let text = self.advance();
+            let raw = self.advance();
+            // The plain data frames that make up a log, parsed in place; the
+            // rest by socketcan's reader, one line at a time.
+            if let Some((device, frame)) = parse_plain(raw) {
+                if self.device.is_none() {
+                    self.device = Some(device.to_string());
+                }
+                return Ok(Some(frame));
+            }
+            let record = Reader::from_reader(raw).next_record();
+            let Ok(text) = std::str::from_utf8(raw) else {
+                return Err(self.error(
+                    "not a candump -L record: the line is not text (bytes that are not UTF-8)".into(),
+                ));
+            };
             let record = match record {
                 Ok(Some(r)) => r,
-                Ok(None) => return Ok(None),
+                Ok(None) => continue,
                 Err(_) if text.trim().is_empty() => continue,
-                Err(e) => {
-                    return Err(LogError { file: self.name.clone(), line: self.line, what: diagnose(text, &e) });
-                }
+                Err(e) => return Err(self.error(diagnose(text, &e))),
             };
             if self.device.is_none() {
                 self.device = Some(record.device.clone());
@@ -103,6 +117,57 @@ impl<'a> LogReader<'a> {
     }
 }
 
+/// The common line, parsed without allocating: `(SEC.USEC) IFACE ID#HEX`
+/// with a printable ASCII interface name, a 3-digit 11-bit or 8-digit
+/// 29-bit ID, 0–8 data bytes, and nothing else. socketcan's reader gives the
+/// same frame for such a line (tests/regressions checks it on mutated
+/// logs); every other line (remote, FD and error frames, direction fields,
+/// odd spacing, faults) goes to it. Parsing every line with it costs about
+/// 1 µs, three times what the model's tick does.
+fn parse_plain(line: &[u8]) -> Option<(&str, LogFrame)> {
+    let line = line.strip_suffix(b"\n").unwrap_or(line);
+    let line = line.strip_suffix(b"\r").unwrap_or(line);
+    if line.len() > 200 || line.first() != Some(&b'(') {
+        return None;
+    }
+    let close = line.iter().position(|&b| b == b')')?;
+    let (sec, usec) = line[1..close].split_at(line[1..close].iter().position(|&b| b == b'.')?);
+    let usec = &usec[1..];
+    let digits = |d: &[u8]| {
+        d.iter().try_fold(0u64, |v, &b| {
+            b.is_ascii_digit().then(|| v.checked_mul(10)?.checked_add(u64::from(b - b'0')))?
+        })
+    };
+    if sec.is_empty() || usec.len() != 6 {
+        return None;
+    }
+    let t_us = digits(sec)?.checked_mul(1_000_000)?.checked_add(digits(usec)?)?;
+    let rest = line[close + 1..].strip_prefix(b" ")?;
+    let space = rest.iter().position(|&b| b == b' ')?;
+    let (device, frame) = (&rest[..space], &rest[space + 1..]);
+    if device.is_empty() || !device.iter().all(u8::is_ascii_graphic) {
+        return None;
+    }
+    let hash = frame.iter().position(|&b| b == b'#')?;
+    let (id, hex) = (&frame[..hash], &frame[hash + 1..]);
+    let nibble = |b: u8| (b as char).to_digit(16);
+    let id_value = id.iter().try_fold(0u32, |v, &b| Some(v << 4 | nibble(b)?))?;
+    let extended = match id.len() {
+        3 if id_value <= 0x7FF => false,
+        8 if id_value <= 0x1FFF_FFFF => true,
+        _ => return None,
+    };
+    if hex.len() % 2 != 0 || hex.len() > 16 {
+        return None;
+    }
+    let mut data = [0u8; 64];
+    for (i, pair) in hex.chunks_exact(2).enumerate() {
+        data[i] = (nibble(pair[0])? << 4 | nibble(pair[1])?) as u8;
+    }
+    let device = std::str::from_utf8(device).ok()?;
+    Some((device, LogFrame { t_us, id: id_value, extended, len: (hex.len() / 2) as u8, data }))
+}
+
 /// What is wrong with a line that socketcan's reader refused, in words.
 fn diagnose(line: &str, err: &ParseError) -> String {
     let line = line.trim_end_matches(['\n', '\r']);
@@ -114,7 +179,10 @@ fn diagnose(line: &str, err: &ParseError) -> String {
             return "expected a timestamp `(sec.usec)` first".to_string();
         }
         match ts[1..ts.len() - 1].split_once('.') {
-            Some((s, u)) if u.len() == 6 && s.bytes().all(|b| b.is_ascii_digit()) && u.bytes().all(|b| b.is_ascii_digit()) => {}
+            Some((s, u))
+                if u.len() == 6
+                    && s.bytes().all(|b| b.is_ascii_digit())
+                    && u.bytes().all(|b| b.is_ascii_digit()) => {}
             _ => return format!("bad timestamp {ts}: expected (seconds.six-digit-microseconds)"),
         }
         let Some(frame) = fields.get(2) else {
@@ -126,7 +194,8 @@ fn diagnose(line: &str, err: &ParseError) -> String {
         if !(id.len() == 3 || id.len() == 8) || !id.bytes().all(|b| b.is_ascii_hexdigit()) {
             return format!("bad CAN ID `{id}`: 3 hex digits (11-bit) or 8 (29-bit)");
         }
-        if id.len() == 8 && u32::from_str_radix(id, 16).is_ok_and(|v| v > 0x1FFF_FFFF && v & 0x2000_0000 == 0) {
+        if id.len() == 8 && u32::from_str_radix(id, 16).is_ok_and(|v| v > 0x1FFF_FFFF && v & 0x2000_0000 == 0)
+        {
             return format!("CAN ID `{id}` is beyond 29 bits");
         }
         if id.len() == 3 && u32::from_str_radix(id, 16).is_ok_and(|v| v > 0x7FF) {
@@ -161,26 +230,38 @@ fn diagnose(line: &str, err: &ParseError) -> String {
 }
 
 /// Writes one frame as a candump `-L` line.
-pub fn write_frame(out: &mut impl Write, t_us: u64, device: &str, id: u32, extended: bool, data: &[u8]) -> std::io::Result<()> {
-    let mut line = [0u8; 200];
-    let mut n = 0;
-    let mut push = |b: &[u8]| {
-        line[n..n + b.len()].copy_from_slice(b);
-        n += b.len();
-    };
+pub fn write_frame(
+    out: &mut impl Write,
+    t_us: u64,
+    device: &str,
+    id: u32,
+    extended: bool,
+    data: &[u8],
+) -> std::io::Result<()> {
+    // The device name comes from the input log and may be of any length:
+    // it goes straight to `out`, the rest through a buffer that fits.
+    write!(out, "({}.{:06}) {} ", t_us / 1_000_000, t_us % 1_000_000, device)?;
     const HEX: &[u8; 16] = b"0123456789ABCDEF";
-    let head = format_args!("({}.{:06}) {} ", t_us / 1_000_000, t_us % 1_000_000, device).to_string();
-    push(head.as_bytes());
+    let mut line = [0u8; 8 + 1 + 2 * 64 + 1];
+    let mut n = 0;
     let digits = if extended { 8 } else { 3 };
     for i in (0..digits).rev() {
-        push(&[HEX[((id >> (4 * i)) & 0xF) as usize]]);
+        line[n] = HEX[((id >> (4 * i)) & 0xF) as usize];
+        n += 1;
     }
-    push(b"#");
-    for b in data {
-        push(&[HEX[usize::from(b >> 4)], HEX[usize::from(b & 0xF)]]);
+    line[n] = b'#';
+    n += 1;
+    for chunk in data.chunks(64) {
+        for b in chunk {
+            line[n] = HEX[usize::from(b >> 4)];
+            line[n + 1] = HEX[usize::from(b & 0xF)];
+            n += 2;
+        }
+        out.write_all(&line[..n])?;
+        n = 0;
     }
-    push(b"\n");
-    out.write_all(&line[..n])
+    line[n] = b'\n';
+    out.write_all(&line[..n + 1])
 }
 
 #[cfg(test)]
@@ -205,7 +286,10 @@ mod tests {
         assert_eq!(text, "(1700000000.123456) vcan0 18FF102D#0102AB\n(1700000000.223456) vcan0 123#\n");
         let frames = read_all(&format!("\n{text}\n")).unwrap();
         assert_eq!(frames.len(), 2);
-        assert_eq!((frames[0].id, frames[0].extended, frames[0].payload()), (0x18FF102D, true, &[1u8, 2, 0xAB][..]));
+        assert_eq!(
+            (frames[0].id, frames[0].extended, frames[0].payload()),
+            (0x18FF102D, true, &[1u8, 2, 0xAB][..])
+        );
         assert_eq!(frames[1].t_us, 1_700_000_000_223_456);
     }
 
