@@ -10,8 +10,12 @@
 //! - [`thread`]: SCHED_FIFO at `[rt] priority` (the RLIMIT_RTPRIO ceiling or
 //!   the normal scheduler, with a warning, when that is refused),
 //!   mlockall(MCL_CURRENT | MCL_FUTURE), optional pinning to `[rt] cpu`,
-//!   1 ns timer slack, and 256 KiB of stack touched in advance. Refusals are
-//!   [`RtWarning`]s for the caller to log before the loop starts.
+//!   1 ns timer slack, and 256 KiB of stack touched in advance; with a
+//!   realtime priority, also a 0 µs PM QoS request on /dev/cpu_dma_latency
+//!   for the loop's life, so idle CPUs poll rather than halt (as cyclictest
+//!   does; on this project's VM it halves the average wake latency).
+//!   Refusals are [`RtWarning`]s for the caller to log before the loop
+//!   starts.
 //! - [`ticker`]: the tick grid. A wake more than a period late makes every
 //!   tick whose deadline has passed due at once; the body runs all of them
 //!   back to back (flagged `catch_up`), so model time `index·period` stays
@@ -45,7 +49,7 @@ use std::ops::ControlFlow;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 pub use stats::{LatencySnapshot, LatencyStats, SharedStats};
-pub use thread::{RtWarning, Scheduling, ThreadSetup, setup_current_thread};
+pub use thread::{CpuWakeLatencyRequest, RtWarning, Scheduling, ThreadSetup, setup_current_thread};
 pub use ticker::{Ticker, Wake};
 
 use crate::config::RtSection;
@@ -126,15 +130,27 @@ impl LoopReport {
 pub struct LoopThread {
     period_ns: u64,
     setup: ThreadSetup,
+    /// Held until the loop ends.
+    _cpu_wake_latency: Option<CpuWakeLatencyRequest>,
     _this_thread: PhantomData<*const ()>,
 }
 
 impl LoopThread {
-    /// Sets up the calling thread ([`setup_current_thread`]).
+    /// Sets up the calling thread ([`setup_current_thread`]) and, for a
+    /// realtime loop (`priority > 0`), holds a 0 µs CPU wake-latency request
+    /// ([`CpuWakeLatencyRequest`]) until the loop ends.
     pub fn setup(rt: &RtSection) -> LoopThread {
+        let mut setup = setup_current_thread(rt);
+        let cpu_wake_latency = if rt.priority > 0 {
+            CpuWakeLatencyRequest::hold(0).map_err(|w| setup.warnings.push(w)).ok()
+        } else {
+            None
+        };
+        setup.cpu_wake_latency_us = cpu_wake_latency.as_ref().map(CpuWakeLatencyRequest::max_us);
         LoopThread {
             period_ns: u64::from(rt.period_us.max(1)) * 1000,
-            setup: setup_current_thread(rt),
+            setup,
+            _cpu_wake_latency: cpu_wake_latency,
             _this_thread: PhantomData,
         }
     }

@@ -1,5 +1,7 @@
 //! Making the current thread fit to run the loop: SCHED_FIFO, memory
-//! locked, optionally pinned, 1 ns timer slack, stack pre-faulted.
+//! locked, optionally pinned, 1 ns timer slack, stack pre-faulted; and,
+//! for a realtime loop, CPU idle states limited to those that wake at once
+//! ([`CpuWakeLatencyRequest`]).
 //!
 //! Every step that the system refuses becomes an [`RtWarning`] instead of
 //! an error: the estimator is still useful on a desktop or in CI without
@@ -10,6 +12,10 @@ use std::fmt;
 use std::io;
 
 use crate::config::RtSection;
+
+/// The PM QoS interface of the CPU idle governor (see the kernel's
+/// Documentation/power/pm_qos_interface.rst).
+pub const CPU_DMA_LATENCY: &str = "/dev/cpu_dma_latency";
 
 /// How much stack [`setup_current_thread`] touches so the loop never
 /// page-faults on it: far more than a tick uses, a fraction of the 2 MiB
@@ -31,6 +37,9 @@ pub enum RtWarning {
     NotPinned { cpu: usize, errno: i32 },
     /// PR_SET_TIMERSLACK failed: a non-realtime loop wakes up to 50 µs late.
     TimerSlack { errno: i32 },
+    /// /dev/cpu_dma_latency could not be held: idle CPUs may sleep in
+    /// states that take tens of microseconds to leave.
+    CpuIdleNotLimited { errno: i32 },
 }
 
 fn strerror(errno: i32) -> String {
@@ -65,6 +74,13 @@ impl fmt::Display for RtWarning {
             RtWarning::TimerSlack { errno } => {
                 write!(f, "[rt] cannot set the loop thread's timer slack: {}", strerror(*errno))
             }
+            RtWarning::CpuIdleNotLimited { errno } => write!(
+                f,
+                "[rt] priority: cannot hold {CPU_DMA_LATENCY} at 0 ({}): idle CPUs may sleep in deep \
+                 states and wake the loop late; grant write access to it, or limit idle states \
+                 system-wide",
+                strerror(*errno)
+            ),
         }
     }
 }
@@ -83,6 +99,8 @@ pub struct ThreadSetup {
     pub scheduling: Scheduling,
     pub memory_locked: bool,
     pub cpu: Option<usize>,
+    /// The CPU wake-up latency held through [`CPU_DMA_LATENCY`], µs.
+    pub cpu_wake_latency_us: Option<u32>,
     pub warnings: Vec<RtWarning>,
 }
 
@@ -149,7 +167,37 @@ pub fn setup_current_thread(rt: &RtSection) -> ThreadSetup {
 
     prefault_stack();
 
-    ThreadSetup { scheduling, memory_locked, cpu, warnings }
+    ThreadSetup { scheduling, memory_locked, cpu, cpu_wake_latency_us: None, warnings }
+}
+
+/// A PM QoS request that keeps every CPU out of idle states slower to
+/// leave than `max_us`, for as long as it is held (the kernel drops it
+/// when the file is closed). With 0, an idle CPU polls instead of halting,
+/// so the timer interrupt that ends the loop's sleep is taken at once —
+/// what cyclictest does by default, and worth tens of microseconds on a
+/// virtual machine (haltpoll) or a laptop-class CPU. It costs power:
+/// idle CPUs spin. The file is root's by default; a sandboxed service
+/// gets a [`RtWarning::CpuIdleNotLimited`] instead.
+#[derive(Debug)]
+pub struct CpuWakeLatencyRequest {
+    _file: std::fs::File,
+    max_us: u32,
+}
+
+impl CpuWakeLatencyRequest {
+    /// Opens [`CPU_DMA_LATENCY`] and writes `max_us` (a binary i32).
+    pub fn hold(max_us: u32) -> Result<CpuWakeLatencyRequest, RtWarning> {
+        use std::io::Write;
+        let warn = |e: io::Error| RtWarning::CpuIdleNotLimited { errno: e.raw_os_error().unwrap_or(0) };
+        let mut file = std::fs::OpenOptions::new().write(true).open(CPU_DMA_LATENCY).map_err(warn)?;
+        let value = i32::try_from(max_us).unwrap_or(i32::MAX);
+        file.write_all(&value.to_ne_bytes()).map_err(warn)?;
+        Ok(CpuWakeLatencyRequest { _file: file, max_us })
+    }
+
+    pub fn max_us(&self) -> u32 {
+        self.max_us
+    }
 }
 
 fn errno() -> i32 {

@@ -241,7 +241,7 @@ pub fn summary(r: &LatencyRun) -> String {
         "T: 0 ({:5}) P:{:2} I:{} C:{:7} Min:{:7} Act:{:5} Avg:{:5} Max:{:8}\n\
          Percentiles (us): p50 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}\n\
          Missed deadlines: {} of {} ticks\n\
-         Loop: {}, memory {}, cpu {}, {} channel(s), {} frames encoded\n",
+         Loop: {}, memory {}, cpu {}, idle CPUs {}, {} channel(s), {} frames encoded\n",
         r.tid,
         priority,
         r.period_us,
@@ -262,6 +262,7 @@ pub fn summary(r: &LatencyRun) -> String {
         },
         if r.setup.memory_locked { "locked" } else { "not locked" },
         r.setup.cpu.map_or("any".to_string(), |c| c.to_string()),
+        r.setup.cpu_wake_latency_us.map_or("unrestricted".to_string(), |us| format!("wake within {us} us")),
         r.channels,
         r.frames_out,
     )
@@ -284,6 +285,7 @@ pub fn json(r: &LatencyRun) -> serde_json::Value {
         "period_us": r.period_us,
         "priority": match r.setup.scheduling { Scheduling::Fifo(p) => p, Scheduling::Normal => 0 },
         "memory_locked": r.setup.memory_locked,
+        "cpu_wake_latency_us": r.setup.cpu_wake_latency_us,
         "channels": r.channels,
     })
 }
