@@ -208,7 +208,9 @@ impl Engine {
             let (status, lost) = Engine::status(plan, c, tick);
             let estimate = if lost { None } else { c.state.as_ref().map(|s| plan.model.estimate(s)) };
             let anchor = c.anchor;
-            let due = |m: &OutputMessage| tick >= anchor && (tick - anchor).is_multiple_of(u64::from(m.period_ticks));
+            let due = |m: &OutputMessage| {
+                tick >= anchor && (tick - anchor).is_multiple_of(u64::from(m.period_ticks))
+            };
 
             let (msg, sig) = &plan.pressure;
             if due(msg) {
