@@ -157,7 +157,7 @@ fn bad_configurations_and_dbcs_exit_78_naming_the_key() {
     let ch = "[[channels]]\nname = \"rear\"\n";
     let cases: Vec<(&str, Option<&str>, String, Vec<&str>)> = vec![
         ("syntax.toml", None, "[model\n".into(), vec!["syntax.toml"]),
-        ("dbc-syntax.toml", Some(bad_dbc.to_str().unwrap()), ch.into(), vec!["bad.dbc"]),
+        ("dbc-syntax.toml", Some(bad_dbc.to_str().unwrap()), ch.into(), vec!["bad.dbc:6:", "syntax error"]),
         (
             "no-message.toml",
             None,
