@@ -6,10 +6,10 @@
 //! `cargo run --release --example make-calibration-logs -- DIR`
 
 use epb_estimator::can::codec::Database;
-use epb_estimator::can::synth::{synth_log, SynthOptions};
+use epb_estimator::can::synth::{SynthOptions, synth_log};
 use epb_estimator::config::{BUNDLED_DBC, BUNDLED_DBC_NAME};
-use epb_estimator::model::profile::Profile;
 use epb_estimator::model::ModelParams;
+use epb_estimator::model::profile::Profile;
 
 fn main() -> Result<(), String> {
     let dir = std::env::args().nth(1).unwrap_or_else(|| ".".into());
@@ -25,7 +25,12 @@ fn main() -> Result<(), String> {
     let logs = [
         ("release-apply.log", vec![(0.0, 850.0), (0.5, 30.0), (5.0, 850.0)], 9.0, 11),
         ("two-step.log", vec![(0.0, 850.0), (0.5, 470.0), (4.0, 20.0), (7.0, 600.0)], 10.0, 12),
-        ("validate.log", vec![(0.0, 800.0), (0.5, 520.0), (2.5, 380.0), (4.5, 100.0), (7.0, 700.0), (9.0, 450.0)], 12.0, 13),
+        (
+            "validate.log",
+            vec![(0.0, 800.0), (0.5, 520.0), (2.5, 380.0), (4.5, 100.0), (7.0, 700.0), (9.0, 450.0)],
+            12.0,
+            13,
+        ),
     ];
     for (name, breakpoints, end_s, seed) in logs {
         let opts = SynthOptions { measured: Some((truck.clone(), 2.0)), seed, ..SynthOptions::default() };

@@ -52,6 +52,11 @@ impl<'a> LogReader<'a> {
         self.device.as_deref()
     }
 
+    /// The number of the line read last.
+    pub fn line(&self) -> usize {
+        self.line
+    }
+
     /// Bytes consumed so far (for progress).
     pub fn position(&self) -> usize {
         self.pos

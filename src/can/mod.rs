@@ -1,6 +1,6 @@
 //! CAN: the DBC signal codec, candump `-L` logs and SocketCAN.
 
 pub mod codec;
-pub mod plan;
 pub mod log;
+pub mod plan;
 pub mod synth;

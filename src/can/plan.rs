@@ -5,8 +5,8 @@
 
 use std::fmt::Write as _;
 
-use crate::can::codec::{j1939_pgn, Database, MessagePlan, SignalPlan};
-use crate::config::{Config, ConfigError, DbcSource, InputMatch, BUNDLED_DBC, BUNDLED_DBC_NAME};
+use crate::can::codec::{Database, MessagePlan, SignalPlan, j1939_pgn};
+use crate::config::{BUNDLED_DBC, BUNDLED_DBC_NAME, Config, ConfigError, DbcSource, InputMatch};
 use crate::model::{Model, ModelParams};
 
 /// The largest output frame: classic CAN.
@@ -128,16 +128,21 @@ fn invalid(cfg: &Config, reason: String) -> ConfigError {
 }
 
 /// A signal of `msg` by role: the exact name, else the one ending in `_role`.
-fn role(cfg: &Config, msg: &MessagePlan, exact: &str, suffix: &str, at: &str) -> Result<SignalPlan, ConfigError> {
-    msg.signal(exact)
-        .or_else(|| msg.signals.iter().find(|s| s.name().ends_with(suffix)))
-        .cloned()
-        .ok_or_else(|| {
+fn role(
+    cfg: &Config,
+    msg: &MessagePlan,
+    exact: &str,
+    suffix: &str,
+    at: &str,
+) -> Result<SignalPlan, ConfigError> {
+    msg.signal(exact).or_else(|| msg.signals.iter().find(|s| s.name().ends_with(suffix))).cloned().ok_or_else(
+        || {
             invalid(
                 cfg,
                 format!("{at}: message {} in the DBC has no signal {exact} (or *{suffix})", msg.name),
             )
-        })
+        },
+    )
 }
 
 impl Plan {
@@ -168,15 +173,30 @@ impl Plan {
             let at = format!("channels[{i}] ({})", s.name);
             let message = |key: &str, name: &str| {
                 database.message(name).ok_or_else(|| {
-                    invalid(cfg, format!("{at}: {key} = \"{name}\" is not a message of {}", dbc_names.join(", ")))
+                    invalid(
+                        cfg,
+                        format!("{at}: {key} = \"{name}\" is not a message of {}", dbc_names.join(", ")),
+                    )
                 })
             };
             let input_msg = message("input_message", &s.input_message)?;
             let input = input_msg.signal(&s.input_signal).cloned().ok_or_else(|| {
-                invalid(cfg, format!("{at}: input_signal = \"{}\" is not a signal of {}", s.input_signal, input_msg.name))
+                invalid(
+                    cfg,
+                    format!(
+                        "{at}: input_signal = \"{}\" is not a signal of {}",
+                        s.input_signal, input_msg.name
+                    ),
+                )
             })?;
             if s.input_match == InputMatch::Pgn && !input_msg.extended {
-                return Err(invalid(cfg, format!("{at}: input_match = \"pgn\" needs a 29-bit message, {} is 11-bit", input_msg.name)));
+                return Err(invalid(
+                    cfg,
+                    format!(
+                        "{at}: input_match = \"pgn\" needs a 29-bit message, {} is 11-bit",
+                        input_msg.name
+                    ),
+                ));
             }
             let route = InputRoute {
                 id: input_msg.id,
@@ -187,10 +207,19 @@ impl Plan {
             let output = |key: &str, name: &str, period: Option<u32>| -> Result<OutputMessage, ConfigError> {
                 let msg = message(key, name)?;
                 if msg.len > MAX_FRAME || msg.len == 0 {
-                    return Err(invalid(cfg, format!("{at}: {key} {name} is {} bytes; outputs are classic CAN, 1–8 bytes", msg.len)));
+                    return Err(invalid(
+                        cfg,
+                        format!(
+                            "{at}: {key} {name} is {} bytes; outputs are classic CAN, 1–8 bytes",
+                            msg.len
+                        ),
+                    ));
                 }
                 let period_ms = period.or(msg.cycle_time_ms).ok_or_else(|| {
-                    invalid(cfg, format!("{at}: {name} has no GenMsgCycleTime in the DBC: set its *_period_ms"))
+                    invalid(
+                        cfg,
+                        format!("{at}: {name} has no GenMsgCycleTime in the DBC: set its *_period_ms"),
+                    )
                 })?;
                 let mut template = [0u8; MAX_FRAME];
                 msg.init_frame(&mut template[..msg.len]);
@@ -199,14 +228,20 @@ impl Plan {
                 let has_checksum = match checksum {
                     Some(c) if c.length() == 8 && c.start_bit() as usize == 8 * (msg.len - 1) => true,
                     Some(c) => {
-                        return Err(invalid(cfg, format!("{at}: {name}.{} must be the 8-bit last byte (CRC-8)", c.name())));
+                        return Err(invalid(
+                            cfg,
+                            format!("{at}: {name}.{} must be the 8-bit last byte (CRC-8)", c.name()),
+                        ));
                     }
                     None => false,
                 };
                 let mut id = msg.id;
                 if let Some(sa) = s.output_source_address {
                     if !msg.extended {
-                        return Err(invalid(cfg, format!("{at}: output_source_address needs 29-bit outputs; {name} is 11-bit")));
+                        return Err(invalid(
+                            cfg,
+                            format!("{at}: output_source_address needs 29-bit outputs; {name} is 11-bit"),
+                        ));
                     }
                     id = (id & !0xFF) | u32::from(sa);
                 }
@@ -260,15 +295,16 @@ impl Plan {
                     if a.id == b.id {
                         return Err(invalid(
                             cfg,
-                            format!("{at}: {} would be sent with ID 0x{:X} like channel {}: set output_source_address", a.name, a.id, other.name),
+                            format!(
+                                "{at}: {} would be sent with ID 0x{:X} like channel {}: set output_source_address",
+                                a.name, a.id, other.name
+                            ),
                         ));
                     }
                 }
             }
-            let model = Model::with_tick(&ch.model, f64::from(period_us) * 1e-6).map_err(|source| ConfigError::Model {
-                file: cfg.origin.clone(),
-                section: format!("{at} model"),
-                source,
+            let model = Model::with_tick(&ch.model, f64::from(period_us) * 1e-6).map_err(|source| {
+                ConfigError::Model { file: cfg.origin.clone(), section: format!("{at} model"), source }
             })?;
             channels.push(ChannelPlan {
                 name: s.name.clone(),
@@ -376,4 +412,3 @@ impl Plan {
         o
     }
 }
-

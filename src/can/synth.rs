@@ -5,7 +5,7 @@
 //!
 //! Deterministic: the same options give the same bytes.
 
-use crate::can::codec::{crc8_j1850, Database, MessagePlan};
+use crate::can::codec::{Database, MessagePlan, crc8_j1850};
 use crate::can::log::write_frame;
 use crate::model::profile::Profile;
 use crate::model::{Model, ModelParams};
@@ -69,22 +69,22 @@ impl XorShift {
 /// powertrain bus carries (EEC1, ETC1, EBC1, CCVS, …), scaled to `fps`.
 fn other_streams(fps: u32) -> Vec<(u32, u32, usize)> {
     const BASE: &[(u32, u32)] = &[
-        (0x0CF00400, 10),  // EEC1
-        (0x0CF00300, 50),  // EEC2
-        (0x18F00010, 100), // ERC1
-        (0x0CF00203, 10),  // ETC1
-        (0x18F0010B, 100), // EBC1
-        (0x18FEF100, 100), // CCVS
+        (0x0CF00400, 10),   // EEC1
+        (0x0CF00300, 50),   // EEC2
+        (0x18F00010, 100),  // ERC1
+        (0x0CF00203, 10),   // ETC1
+        (0x18F0010B, 100),  // EBC1
+        (0x18FEF100, 100),  // CCVS
         (0x18FEEE00, 1000), // ET1
-        (0x18FEF200, 100), // LFE
-        (0x0C000027, 10),  // TSC1
-        (0x18FEBF0B, 100), // EBC2
-        (0x0CFE6CEE, 50),  // TCO1
-        (0x18F00503, 100), // ETC2
+        (0x18FEF200, 100),  // LFE
+        (0x0C000027, 10),   // TSC1
+        (0x18FEBF0B, 100),  // EBC2
+        (0x0CFE6CEE, 50),   // TCO1
+        (0x18F00503, 100),  // ETC2
         (0x18FEF500, 1000), // AMB
-        (0x08FE6E0B, 20),  // HRW
+        (0x08FE6E0B, 20),   // HRW
         (0x18FECA00, 1000), // DM1
-        (0x0CF00A00, 20),  // EEC (variant)
+        (0x0CF00A00, 20),   // EEC (variant)
     ];
     let base_fps: u32 = BASE.iter().map(|&(_, p)| 1000 / p).sum();
     let mut streams = Vec::new();

@@ -12,8 +12,8 @@
 //! Nothing here allocates, locks, blocks or logs: it runs inside the 1 ms
 //! loop. Output frames go to a caller-supplied sink.
 
-use crate::can::codec::{crc8_j1850, DecodeFault, SignalPlan};
-use crate::can::plan::{ChannelPlan, OutputMessage, Plan, MAX_FRAME};
+use crate::can::codec::{DecodeFault, SignalPlan, crc8_j1850};
+use crate::can::plan::{ChannelPlan, MAX_FRAME, OutputMessage, Plan};
 use crate::model::{Estimate, Phase, State};
 
 /// EPBE_Status values (SPEC.md "CAN").
@@ -180,7 +180,8 @@ impl Engine {
     fn status(plan: &ChannelPlan, c: &ChannelState, tick: u64) -> (Status, bool) {
         let age = c.last_valid_tick.map(|t| tick - t);
         let lost = age.is_none_or(|a| a > plan.lost_after_ticks);
-        let recent_invalid = c.newest_invalid && c.newest_tick.is_some_and(|t| tick - t <= plan.stale_after_ticks);
+        let recent_invalid =
+            c.newest_invalid && c.newest_tick.is_some_and(|t| tick - t <= plan.stale_after_ticks);
         let status = if recent_invalid {
             Status::InputInvalid
         } else if lost {
@@ -214,7 +215,8 @@ impl Engine {
 
             let (msg, sig) = &plan.pressure;
             if due(msg) {
-                let status = if status == Status::Valid && c.overrun_pressure { Status::Overrun } else { status };
+                let status =
+                    if status == Status::Valid && c.overrun_pressure { Status::Overrun } else { status };
                 c.overrun_pressure = false;
                 let mut f = frame(msg);
                 put(&sig.pipe, estimate.map(|e| e.p_pipe_kpa), &mut f.data);
@@ -240,7 +242,8 @@ impl Engine {
                 let mut f = frame(msg);
                 sig.deadline_misses.encode(health.deadline_misses as f64, &mut f.data);
                 sig.max_latency.encode(health.max_latency_us as f64, &mut f.data);
-                let age_ms = c.last_valid_tick.map(|t| (tick - t) as f64 * f64::from(self.plan.period_us) * 1e-3);
+                let age_ms =
+                    c.last_valid_tick.map(|t| (tick - t) as f64 * f64::from(self.plan.period_us) * 1e-3);
                 put(&sig.input_age, age_ms, &mut f.data);
                 sig.rejected_frames.encode(c.rejected as f64, &mut f.data);
                 finish(msg, &mut c.health_counter, &mut f);

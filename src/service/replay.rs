@@ -7,7 +7,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use crate::can::log::{write_frame, LogFrame, LogReader};
+use crate::can::log::{LogFrame, LogReader, write_frame};
 use crate::can::plan::Plan;
 use crate::config::Config;
 use crate::error::CliError;
@@ -18,6 +18,9 @@ use crate::service::trace;
 /// through a full release and apply (made by `examples/make-demo-log.rs`).
 pub const DEMO_LOG: &str = include_str!("../../logs/demo.log");
 pub const DEMO_LOG_NAME: &str = "<bundled>/logs/demo.log";
+
+/// The longest gap between frames that `replay` steps through.
+const MAX_GAP_US: u64 = 3600 * 1_000_000;
 
 pub struct ReplayArgs {
     pub config: Option<PathBuf>,
@@ -86,6 +89,17 @@ pub fn replay_log(
             device = reader.device().unwrap_or("can0").to_string();
         }
         let start = t0.unwrap_or(frame.t_us);
+        // Every tick of a gap is stepped: a corrupt timestamp years ahead
+        // would never finish, so a jump of more than an hour is bad data.
+        let now_us = start + engine.tick() * period_us;
+        if frame.t_us > now_us + MAX_GAP_US {
+            return Err(CliError::data(format!(
+                "{name}:{}: timestamp jumps {:.0} s ahead of the previous frame (at most {} s)",
+                reader.line(),
+                (frame.t_us - now_us) as f64 * 1e-6,
+                MAX_GAP_US / 1_000_000
+            )));
+        }
         // Step every tick before the one this frame belongs to.
         let due_tick = frame.t_us.saturating_sub(start).div_ceil(period_us);
         while engine.tick() < due_tick {
@@ -180,7 +194,8 @@ pub fn read_log(input: Option<&Path>) -> Result<(String, std::borrow::Cow<'stati
     match input {
         None => Ok((DEMO_LOG_NAME.to_string(), std::borrow::Cow::Borrowed(DEMO_LOG.as_bytes()))),
         Some(p) => {
-            let bytes = std::fs::read(p).map_err(|e| CliError::no_input(format!("{}: cannot read: {e}", p.display())))?;
+            let bytes = std::fs::read(p)
+                .map_err(|e| CliError::no_input(format!("{}: cannot read: {e}", p.display())))?;
             Ok((p.display().to_string(), std::borrow::Cow::Owned(bytes)))
         }
     }
@@ -237,7 +252,10 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
         w.flush().map_err(io_err(p))?;
     }
     if let Some(e) = observer.error.take() {
-        return Err(CliError::io(format!("{}: cannot write: {e}", args.csv.as_deref().unwrap_or(Path::new("-")).display())));
+        return Err(CliError::io(format!(
+            "{}: cannot write: {e}",
+            args.csv.as_deref().unwrap_or(Path::new("-")).display()
+        )));
     }
     if let Some(mut w) = observer.csv.take() {
         let p = args.csv.as_deref().unwrap_or(Path::new("-"));

@@ -117,7 +117,8 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let mut record = match &args.record {
         Some(p) => Some((
             std::io::BufWriter::new(
-                std::fs::File::create(p).map_err(|e| CliError::io(format!("{}: cannot create: {e}", p.display())))?,
+                std::fs::File::create(p)
+                    .map_err(|e| CliError::io(format!("{}: cannot create: {e}", p.display())))?,
             ),
             p.clone(),
         )),
@@ -185,7 +186,8 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                         let _ = engine.offer(ch, &s.data[..usize::from(s.len)]);
                         if recording {
                             let t_us = ((i128::from(t_ns) + realtime_offset_ns).max(0) / 1000) as u64;
-                            let r = Recorded { t_us, id: s.id, extended: s.extended, len: s.len, data: s.data };
+                            let r =
+                                Recorded { t_us, id: s.id, extended: s.extended, len: s.len, data: s.data };
                             if rec_tx.push(r).is_err() {
                                 loop_counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
                             }
@@ -199,8 +201,10 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                     engine.note_overrun();
                 }
                 max_latency_ns = max_latency_ns.max(tick.wake_latency_ns);
-                let health =
-                    LoopHealth { deadline_misses: tick.missed_total, max_latency_us: max_latency_ns.div_ceil(1000) };
+                let health = LoopHealth {
+                    deadline_misses: tick.missed_total,
+                    max_latency_us: max_latency_ns.div_ceil(1000),
+                };
                 engine.step(health, &mut |_, f| {
                     if out_tx.push(*f).is_err() {
                         loop_counters.out_ring_full.fetch_add(1, Ordering::Relaxed);
@@ -219,7 +223,8 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     // during a stall is handed over before the loop catches up.
     let rx_priority = (config.rt.priority > 0).then(|| (config.rt.priority + 1).min(99));
     let rx = {
-        let (plan, shared, counters, interface) = (plan.clone(), shared.clone(), counters.clone(), interface.clone());
+        let (plan, shared, counters, interface) =
+            (plan.clone(), shared.clone(), counters.clone(), interface.clone());
         std::thread::Builder::new()
             .name("epb-rx".into())
             .spawn(move || receive_thread(plan, interface, slot_in, rx_priority, shared, counters))
@@ -236,11 +241,14 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             .map_err(|e| software("SIGTERM handler", &e))?;
         let transmit = transmit(&interface, plan.period_us, &mut out_rx, &counters);
         let writer = async {
-            let Some((w, path)) = record.as_mut() else { return std::future::pending::<Result<(), CliError>>().await };
+            let Some((w, path)) = record.as_mut() else {
+                return std::future::pending::<Result<(), CliError>>().await;
+            };
             let mut every = tokio::time::interval(Duration::from_millis(20));
             loop {
                 every.tick().await;
-                write_records(w, &interface, &mut rec_rx).map_err(|e| CliError::io(format!("{}: {e}", path.display())))?;
+                write_records(w, &interface, &mut rec_rx)
+                    .map_err(|e| CliError::io(format!("{}: {e}", path.display())))?;
             }
         };
         tokio::select! {
@@ -305,7 +313,11 @@ fn receive_thread(
         .map(|c| {
             let (id, mask) = c.route.filter();
             let flags = libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG;
-            if c.route.extended { CanFilter::new(id | libc::CAN_EFF_FLAG, mask | flags) } else { CanFilter::new(id, mask | flags) }
+            if c.route.extended {
+                CanFilter::new(id | libc::CAN_EFF_FLAG, mask | flags)
+            } else {
+                CanFilter::new(id, mask | flags)
+            }
         })
         .collect();
     let mut windows = vec![InputWindow::default(); slots.len()];
@@ -322,7 +334,10 @@ fn receive_thread(
                 }
                 Err(e) => {
                     if backoff == BACKOFF_MIN {
-                        tracing::warn!(interface, "cannot open the CAN interface ({e}); retrying with backoff");
+                        tracing::warn!(
+                            interface,
+                            "cannot open the CAN interface ({e}); retrying with backoff"
+                        );
                     }
                     tokio::time::sleep(backoff).await;
                     backoff = (backoff * 2).min(BACKOFF_MAX);
@@ -471,7 +486,11 @@ fn on_frame(
 /// Sends what the loop produced without waiting: a frame the kernel will
 /// not queue now is dropped and counted. Errors other than a full queue
 /// mean the interface is gone.
-fn send_all(socket: &CanSocket, ring: &mut rtrb::Consumer<OutFrame>, counters: &Counters) -> std::io::Result<()> {
+fn send_all(
+    socket: &CanSocket,
+    ring: &mut rtrb::Consumer<OutFrame>,
+    counters: &Counters,
+) -> std::io::Result<()> {
     while let Ok(f) = ring.pop() {
         let id: Id = if f.extended {
             ExtendedId::new(f.id).map(Id::Extended).unwrap_or(Id::Extended(ExtendedId::ZERO))
@@ -508,7 +527,11 @@ fn drain(ring: &mut rtrb::Consumer<OutFrame>) -> u64 {
     n
 }
 
-fn write_records(w: &mut impl Write, interface: &str, ring: &mut rtrb::Consumer<Recorded>) -> std::io::Result<()> {
+fn write_records(
+    w: &mut impl Write,
+    interface: &str,
+    ring: &mut rtrb::Consumer<Recorded>,
+) -> std::io::Result<()> {
     while let Ok(r) = ring.pop() {
         write_frame(w, r.t_us, interface, r.id, r.extended, &r.data[..usize::from(r.len)])?;
     }
