@@ -1,8 +1,8 @@
 //! The service: wires configuration, CAN and the loop into the commands.
 
+pub mod engine;
 pub mod latency;
 pub mod notify;
-pub mod engine;
 pub mod plot;
 pub mod replay;
 pub mod run;
