@@ -19,6 +19,8 @@
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 
+use hdrhistogram::Histogram;
+
 use crate::can::plan::{MAX_FRAME, Plan};
 use crate::config::Config;
 use crate::error::CliError;
@@ -62,6 +64,9 @@ pub struct LatencyRun {
     /// Frames the engine produced (and a daemon would have sent).
     pub frames_out: u64,
     pub stats: LatencySnapshot,
+    /// The wake latencies as cyclictest's histogram has them: (µs,
+    /// truncated; wakes), the buckets with any wakes, ascending.
+    pub histogram_us: Vec<(u64, u64)>,
 }
 
 /// `latency`: loads the configuration, runs the loop for `args.seconds`,
@@ -124,6 +129,7 @@ pub fn measure(cfg: &Config, seconds: f64) -> Result<LatencyRun, CliError> {
         period_us,
         channels: load.channels(),
         frames_out: load.frames_out(),
+        histogram_us: histogram_us(report.stats.histogram()),
     })
 }
 
@@ -224,6 +230,14 @@ impl SyntheticLoad {
     }
 }
 
+/// 1 µs buckets of a histogram in ns; bucket k holds [k, k+1) µs.
+fn histogram_us(h: &Histogram<u64>) -> Vec<(u64, u64)> {
+    h.iter_linear(1000)
+        .filter(|v| v.count_since_last_iteration() > 0)
+        .map(|v| (v.value_iterated_to() / 1000, v.count_since_last_iteration()))
+        .collect()
+}
+
 fn us(ns: u64) -> f64 {
     ns as f64 / 1e3
 }
@@ -269,7 +283,9 @@ pub fn summary(r: &LatencyRun) -> String {
 }
 
 /// The JSON report: SPEC.md's keys `samples`, `p50_us`, `p99_us`,
-/// `p999_us`, `max_us`, `missed`, and how the run was set up.
+/// `p999_us`, `max_us`, `missed`; how the run was set up; and
+/// `histogram_us`, `[[µs, wakes], …]` as cyclictest's `-h` histogram, so
+/// runs can be pooled (scripts/latency-vs-cyclictest).
 pub fn json(r: &LatencyRun) -> serde_json::Value {
     let s = &r.stats;
     serde_json::json!({
@@ -287,6 +303,7 @@ pub fn json(r: &LatencyRun) -> serde_json::Value {
         "memory_locked": r.setup.memory_locked,
         "cpu_wake_latency_us": r.setup.cpu_wake_latency_us,
         "channels": r.channels,
+        "histogram_us": r.histogram_us,
     })
 }
 
@@ -322,6 +339,12 @@ mod tests {
         for key in ["samples", "p50_us", "p99_us", "p999_us", "max_us", "missed"] {
             assert!(j[key].is_number(), "{key}: {j}");
         }
+        let in_histogram: u64 = r.histogram_us.iter().map(|&(_, n)| n).sum();
+        assert_eq!(in_histogram, r.stats.samples);
+        assert!(r.histogram_us.windows(2).all(|w| w[0].0 < w[1].0));
+        // The top bucket holds the maximum, to the histogram's 0.1 %.
+        let (top_us, max_us) = (r.histogram_us.last().unwrap().0 as f64, r.stats.max_ns as f64 / 1e3);
+        assert!((top_us - max_us).abs() <= 1.0 + max_us * 1e-3, "{top_us} vs {max_us}");
         let text = summary(&r);
         assert!(text.starts_with("T: 0 (") && text.contains(" P: 0 I:1000 C:"), "{text}");
     }
