@@ -1,0 +1,154 @@
+//! Model against measurement: the manoeuvres replayed through the one
+//! [`Model::tick`], and the residual statistics that `calibrate` reports
+//! before and after a fit and `replay --measured` reports on its own.
+
+use std::fmt;
+
+use super::Manoeuvre;
+use crate::model::{Model, ModelParams};
+
+/// The estimated chamber pressure (gauge kPa) at every tick of `m` that
+/// carries a measurement, in order: the state at t_k before the step to
+/// t_k+1, from the initial state of the first EPB sample (MODEL.md "Time
+/// base", as `profile::simulate`).
+pub fn predict_into(model: &Model, m: &Manoeuvre, out: &mut Vec<f64>) {
+    out.clear();
+    let Some(&first) = m.epb_kpa.first() else { return };
+    let mut state = model.initial_state(first);
+    for (&p_epb_kpa, measured) in m.epb_kpa.iter().zip(&m.measured_kpa) {
+        if measured.is_some() {
+            out.push(model.estimate(&state).p_chamber_kpa);
+        }
+        model.tick(&mut state, p_epb_kpa);
+    }
+}
+
+/// The estimated chamber pressure at every tick of `m` (for plots).
+pub fn predict_all(model: &Model, m: &Manoeuvre) -> Vec<f64> {
+    let mut out = Vec::with_capacity(m.epb_kpa.len());
+    let Some(&first) = m.epb_kpa.first() else { return out };
+    let mut state = model.initial_state(first);
+    for &p_epb_kpa in &m.epb_kpa {
+        out.push(model.estimate(&state).p_chamber_kpa);
+        model.tick(&mut state, p_epb_kpa);
+    }
+    out
+}
+
+/// The measured samples of `m`, in order.
+pub fn measured(m: &Manoeuvre) -> Vec<f64> {
+    m.measured_kpa.iter().flatten().copied().collect()
+}
+
+/// Residual statistics of one manoeuvre or of all of them (kPa).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stats {
+    pub count: usize,
+    /// Root mean square of estimated − measured.
+    pub rms_kpa: f64,
+    /// Largest |estimated − measured|.
+    pub max_abs_kpa: f64,
+    /// Mean of estimated − measured (a bias shows a sensor offset).
+    pub mean_kpa: f64,
+}
+
+impl Stats {
+    pub fn of(residuals: &[f64]) -> Stats {
+        let count = residuals.len();
+        if count == 0 {
+            return Stats { count, rms_kpa: f64::NAN, max_abs_kpa: f64::NAN, mean_kpa: f64::NAN };
+        }
+        let n = count as f64;
+        Stats {
+            count,
+            rms_kpa: (residuals.iter().map(|r| r * r).sum::<f64>() / n).sqrt(),
+            max_abs_kpa: residuals.iter().fold(0.0, |a, r| a.max(r.abs())),
+            mean_kpa: residuals.iter().sum::<f64>() / n,
+        }
+    }
+}
+
+/// Residual statistics per manoeuvre and overall, for one parameter set.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ResidualReport {
+    /// Manoeuvre name and its statistics, in the order given.
+    pub per_manoeuvre: Vec<(String, Stats)>,
+    pub overall: Stats,
+}
+
+/// Replays every manoeuvre with `params` and compares the estimate with the
+/// measurement at each measured tick (for `replay --measured`, and the
+/// before/after figures of a fit). Parameters that do not validate give
+/// NaN statistics rather than a panic; validate them first to report why.
+pub fn residual_report(params: &ModelParams, data: &[Manoeuvre]) -> ResidualReport {
+    let model = Model::new(params).ok();
+    let mut all = Vec::new();
+    let mut per_manoeuvre = Vec::with_capacity(data.len());
+    let mut predicted = Vec::new();
+    for m in data {
+        let residuals: Vec<f64> = match &model {
+            Some(model) => {
+                predict_into(model, m, &mut predicted);
+                predicted.iter().zip(measured(m)).map(|(e, y)| e - y).collect()
+            }
+            None => measured(m).iter().map(|_| f64::NAN).collect(),
+        };
+        all.extend_from_slice(&residuals);
+        per_manoeuvre.push((m.name.clone(), Stats::of(&residuals)));
+    }
+    ResidualReport { per_manoeuvre, overall: Stats::of(&all) }
+}
+
+impl fmt::Display for ResidualReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let width = self.per_manoeuvre.iter().map(|(n, _)| n.chars().count()).max().unwrap_or(0).max(7);
+        writeln!(
+            f,
+            "{:<width$}  {:>8}  {:>9}  {:>9}  {:>9}",
+            "log", "samples", "RMS kPa", "max kPa", "mean kPa"
+        )?;
+        let row = |f: &mut fmt::Formatter<'_>, name: &str, s: &Stats| {
+            writeln!(
+                f,
+                "{name:<width$}  {:>8}  {:>9.2}  {:>9.2}  {:>+9.2}",
+                s.count, s.rms_kpa, s.max_abs_kpa, s.mean_kpa
+            )
+        };
+        for (name, s) in &self.per_manoeuvre {
+            row(f, name, s)?;
+        }
+        if self.per_manoeuvre.len() > 1 {
+            row(f, "overall", &self.overall)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stats_of_known_residuals() {
+        let s = Stats::of(&[3.0, -4.0]);
+        assert_eq!(s.count, 2);
+        assert!((s.rms_kpa - (12.5f64).sqrt()).abs() < 1e-12);
+        assert_eq!(s.max_abs_kpa, 4.0);
+        assert_eq!(s.mean_kpa, -0.5);
+    }
+
+    #[test]
+    fn a_model_matches_its_own_trace_exactly() {
+        let p = ModelParams::default();
+        let model = Model::new(&p).unwrap();
+        let epb: Vec<f64> = (0..3000).map(|k| if k < 500 { 850.0 } else { 50.0 }).collect();
+        let truth =
+            predict_all(&model, &Manoeuvre { name: "x".into(), epb_kpa: epb.clone(), measured_kpa: vec![] });
+        let measured_kpa = truth.iter().enumerate().map(|(k, &v)| (k % 10 == 0).then_some(v)).collect();
+        let m = Manoeuvre { name: "release".into(), epb_kpa: epb, measured_kpa };
+        let r = residual_report(&p, &[m]);
+        assert_eq!(r.overall.count, 300);
+        assert!(r.overall.max_abs_kpa < 1e-9, "{r}");
+        assert!(r.to_string().contains("release"));
+    }
+}

@@ -1,0 +1,349 @@
+//! Issue 5's "Must show" for the calibration core: logs of two manoeuvres
+//! from a truck whose parameters the fit is not given, generated with the
+//! real model and 2 kPa of Gaussian noise on the measured pressure every
+//! 10 ms; the fit from the defaults predicts a third, different manoeuvre
+//! within 5 kPa RMS and 15 kPa worst case. Also: the excitation error,
+//! robustness to outlier samples, and the TOML fragment read back.
+
+use std::time::Instant;
+
+use epb_estimator::calibrate::{self, FitReport, Manoeuvre, residuals::predict_all};
+use epb_estimator::model::profile::Profile;
+use epb_estimator::model::{Model, ModelParams};
+
+/// xorshift64* and Box–Muller: reproducible noise without a dependency.
+struct Rng(u64);
+
+impl Rng {
+    fn next_u64(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+    fn uniform(&mut self) -> f64 {
+        ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    }
+    fn gauss(&mut self) -> f64 {
+        let (a, b) = (self.uniform(), self.uniform());
+        (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+    }
+}
+
+/// A log of `profile` on `truck`: the measured chamber pressure every
+/// 10 ms with `noise_kpa` of Gaussian noise, and the noise-free truth at
+/// the same ticks.
+fn log(
+    name: &str,
+    truck: &ModelParams,
+    profile: &Profile,
+    noise_kpa: f64,
+    rng: &mut Rng,
+) -> (Manoeuvre, Vec<f64>) {
+    let epb_kpa: Vec<f64> = profile.samples().collect();
+    let model = Model::new(truck).expect("a valid truck");
+    let blank =
+        Manoeuvre { name: name.into(), epb_kpa: epb_kpa.clone(), measured_kpa: vec![None; epb_kpa.len()] };
+    let truth = predict_all(&model, &blank);
+    let mut measured_kpa = vec![None; epb_kpa.len()];
+    let mut truth_at = Vec::new();
+    for k in (0..epb_kpa.len()).step_by(10) {
+        measured_kpa[k] = Some(truth[k] + noise_kpa * rng.gauss());
+        truth_at.push(truth[k]);
+    }
+    (Manoeuvre { name: name.into(), epb_kpa, measured_kpa }, truth_at)
+}
+
+fn profile(breakpoints: &[(f64, f64)], end_s: f64) -> Profile {
+    Profile { breakpoints: breakpoints.to_vec(), end_s }
+}
+
+/// Release to 50 kPa and re-apply: crosses threshold and contact both ways.
+fn release_and_reapply() -> Profile {
+    profile(&[(0.0, 850.0), (0.5, 50.0), (5.0, 700.0)], 10.0)
+}
+
+/// Two steps down: a stop in the free stroke, then on to the pads.
+fn two_step() -> Profile {
+    profile(&[(0.0, 850.0), (0.5, 550.0), (4.0, 50.0)], 8.0)
+}
+
+/// The manoeuvre to predict: a slow staircase down and up again, never
+/// seen by the fit.
+fn staircase() -> Profile {
+    let mut b = vec![(0.0, 850.0)];
+    for (i, p) in [700.0, 600.0, 500.0, 420.0, 300.0, 150.0, 350.0, 550.0, 800.0].iter().enumerate() {
+        b.push((0.5 + 1.2 * i as f64, *p));
+    }
+    profile(&b, 12.0)
+}
+
+/// A partial cycle: down into the free stroke and back.
+fn partial_cycle() -> Profile {
+    profile(&[(0.0, 850.0), (0.5, 450.0), (3.0, 850.0)], 6.0)
+}
+
+fn truck(th: f64, ct: f64, h: f64, a1: f64, a2: f64) -> ModelParams {
+    let p = ModelParams {
+        threshold_kpa: th,
+        contact_kpa: ct,
+        hysteresis_kpa: h,
+        nozzle1_area_mm2: a1,
+        nozzle2_area_mm2: a2,
+        ..ModelParams::default()
+    };
+    p.validate().expect("a valid truck");
+    p
+}
+
+/// Residual statistics of `params` against the truth and the noisy log.
+fn predict(params: &ModelParams, m: &Manoeuvre, truth: &[f64]) -> ((f64, f64), (f64, f64)) {
+    let est = predict_all(&Model::new(params).unwrap(), m);
+    let est: Vec<f64> = m.measured_kpa.iter().zip(&est).filter_map(|(y, e)| y.map(|_| *e)).collect();
+    let stats = |r: Vec<f64>| {
+        let rms = (r.iter().map(|r| r * r).sum::<f64>() / r.len() as f64).sqrt();
+        (rms, r.iter().fold(0.0f64, |a, r| a.max(r.abs())))
+    };
+    let measured: Vec<f64> = m.measured_kpa.iter().flatten().copied().collect();
+    (
+        stats(est.iter().zip(truth).map(|(e, t)| e - t).collect()),
+        stats(est.iter().zip(&measured).map(|(e, y)| e - y).collect()),
+    )
+}
+
+/// Fits the default keys from the defaults to two logs of `truck` and
+/// checks the prediction of `third`.
+fn fit_and_predict(label: &str, truck: &ModelParams, seed: u64, third: &Profile) -> FitReport {
+    let mut rng = Rng(seed);
+    let (a, _) = log("release-reapply", truck, &release_and_reapply(), 2.0, &mut rng);
+    let (b, _) = log("two-step", truck, &two_step(), 2.0, &mut rng);
+    let started = Instant::now();
+    let mut last = None;
+    let report = calibrate::fit(&ModelParams::default(), &calibrate::default_fit_keys(), &[a, b], &mut |p| {
+        last = Some(p)
+    })
+    .expect("the fit runs");
+    let took = started.elapsed();
+    println!("{label}: fit took {:.1} s\n{report}", took.as_secs_f64());
+    assert!(last.is_some_and(|p| p.iteration > 0), "progress was reported");
+    let (c, truth) = log("third", truck, third, 2.0, &mut rng);
+    let ((rms_t, max_t), (rms_m, max_m)) = predict(&report.params, &c, &truth);
+    println!(
+        "{label}: third manoeuvre against truth RMS {rms_t:.2} max {max_t:.2} kPa; against the noisy \
+         log RMS {rms_m:.2} max {max_m:.2} kPa"
+    );
+    assert!(rms_t < 5.0 && max_t < 15.0, "{label}: prediction vs truth RMS {rms_t:.2}, max {max_t:.2} kPa");
+    // The measurement adds 2 kPa RMS and up to about 4σ at some sample.
+    assert!(rms_m < 5.5 && max_m < 23.0, "{label}: prediction vs log RMS {rms_m:.2}, max {max_m:.2} kPa");
+    report
+}
+
+#[test]
+fn fitted_parameters_predict_a_third_manoeuvre() {
+    let truck = truck(560.0, 430.0, 95.0, 7.0, 13.0);
+    let report = fit_and_predict("truck A", &truck, 0x5eed_0001, &staircase());
+    assert!(report.after.overall.rms_kpa < 3.0, "{report}");
+    assert!(report.before.overall.rms_kpa > report.after.overall.rms_kpa);
+    for k in &report.fitted {
+        let truth = truck.get(&k.key).unwrap();
+        println!("{}: fitted {} ± {:?}, truth {truth}", k.key, k.value, k.sigma);
+    }
+    assert!((report.params.threshold_kpa - 560.0).abs() < 10.0, "{report}");
+    assert!((report.params.contact_kpa - 430.0).abs() < 15.0, "{report}");
+}
+
+#[test]
+fn a_second_truck_far_from_the_defaults() {
+    let truck = truck(630.0, 300.0, 30.0, 20.0, 4.5);
+    fit_and_predict("truck B", &truck, 0x5eed_0002, &partial_cycle());
+}
+
+#[test]
+fn too_little_excitation_is_a_clear_error() {
+    let mut rng = Rng(3);
+    let truck = truck(560.0, 430.0, 95.0, 7.0, 13.0);
+    // Down to 450 kPa and back: never below the contact pressure.
+    let (m, _) = log("partial", &truck, &partial_cycle(), 2.0, &mut rng);
+    let e = calibrate::fit(&ModelParams::default(), &calibrate::default_fit_keys(), &[m], &mut |_| {})
+        .unwrap_err();
+    assert_eq!(
+        e.to_string(),
+        "no release below contact_kpa = 400 kPa in any log (the lowest measured pressure is 448 kPa): \
+         contact_kpa cannot be fitted"
+    );
+    assert_eq!(e.exit_status(), 65);
+}
+
+#[test]
+fn outlier_samples_do_not_pull_the_fit() {
+    let truck = truck(540.0, 410.0, 60.0, 9.0, 12.0);
+    let mut rng = Rng(0x0071_1e25);
+    let (mut a, _) = log("release-reapply", &truck, &release_and_reapply(), 2.0, &mut rng);
+    let (b, _) = log("two-step", &truck, &two_step(), 2.0, &mut rng);
+    // Eight samples 200 kPa off, in the transients where they pull hardest.
+    for (n, k) in [520, 600, 700, 900, 1300, 5100, 5300, 6000].iter().enumerate() {
+        let v = a.measured_kpa[*k].as_mut().unwrap();
+        *v += if n % 2 == 0 { 200.0 } else { -200.0 };
+    }
+    let report =
+        calibrate::fit(&ModelParams::default(), &calibrate::default_fit_keys(), &[a, b], &mut |_| {})
+            .unwrap();
+    println!("{report}");
+    let (c, truth) = log("third", &truck, &staircase(), 2.0, &mut rng);
+    let ((rms, max), _) = predict(&report.params, &c, &truth);
+    assert!(rms < 5.0 && max < 15.0, "RMS {rms:.2}, max {max:.2} kPa\n{report}");
+    assert!(report.outliers >= 8, "{report}");
+}
+
+#[test]
+fn the_toml_fragment_reads_back_as_the_fitted_model() {
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Config {
+        model: ModelParams,
+    }
+    // The pipe is held, not fitted: the fragment carries it too.
+    let truck = ModelParams { pipe_length_m: 6.5, ..truck(520.0, 380.0, 70.0, 10.0, 11.0) };
+    let base = ModelParams { pipe_length_m: 6.5, ..ModelParams::default() };
+    let mut rng = Rng(11);
+    let (a, _) = log("release-reapply", &truck, &release_and_reapply(), 2.0, &mut rng);
+    let (b, _) = log("two-step", &truck, &two_step(), 2.0, &mut rng);
+    // Three keys keep the test quick; the fragment carries any set.
+    let keys: Vec<String> = ["threshold_kpa", "contact_kpa", "nozzle2_area_mm2"].map(String::from).to_vec();
+    let report = calibrate::fit(&base, &keys, &[a, b], &mut |_| {}).unwrap();
+    let fragment = report.toml_fragment();
+    println!("{fragment}");
+    let parsed: Config = toml::from_str(&fragment).expect("the fragment parses");
+    assert_eq!(parsed.model, report.params);
+    assert!(fragment.contains("[model]") && fragment.contains("pipe_length_m = 6.5"));
+    assert!(fragment.lines().next().unwrap().starts_with('#'));
+}
+
+#[test]
+fn residuals_of_the_true_truck_are_the_measurement_noise() {
+    let truck = truck(560.0, 430.0, 95.0, 7.0, 13.0);
+    let mut rng = Rng(21);
+    let (a, _) = log("release-reapply", &truck, &release_and_reapply(), 2.0, &mut rng);
+    let (b, _) = log("staircase", &truck, &staircase(), 2.0, &mut rng);
+    let report = calibrate::residual_report(&truck, &[a.clone(), b.clone()]);
+    println!("{report}");
+    assert_eq!(report.overall.count, a.measured_count() + b.measured_count());
+    assert!((report.overall.rms_kpa - 2.0).abs() < 0.2, "{report}");
+    assert!(report.overall.max_abs_kpa < 10.0, "{report}");
+    let text = report.to_string();
+    assert!(text.contains("release-reapply") && text.contains("staircase") && text.contains("overall"));
+    // The defaults do not describe this truck.
+    assert!(calibrate::residual_report(&ModelParams::default(), &[a]).overall.rms_kpa > 10.0);
+}
+
+#[test]
+fn the_plot_draws_measured_against_estimated_before_and_after() {
+    let truck = truck(560.0, 430.0, 95.0, 7.0, 13.0);
+    let mut rng = Rng(22);
+    let (a, _) = log("release-reapply", &truck, &release_and_reapply(), 2.0, &mut rng);
+    let (b, _) = log("two-step", &truck, &two_step(), 2.0, &mut rng);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("calibrate.svg");
+    calibrate::write_plot(&path, &[a, b], &ModelParams::default(), &truck).unwrap();
+    let svg = std::fs::read_to_string(&path).unwrap();
+    for text in ["<svg", "release-reapply", "two-step", "measured", "before (RMS", "after (RMS 2.0 kPa)"] {
+        assert!(svg.contains(text), "the plot lacks `{text}`");
+    }
+    let e = calibrate::write_plot(&dir.path().join("no/such/dir.svg"), &[], &truck, &truck).unwrap_err();
+    assert!(e.contains("no/such/dir.svg"), "{e}");
+}
+
+/// Training manoeuvres of random levels and timing: a release to a low
+/// pressure and a re-apply, and two steps down.
+fn random_training(rng: &mut Rng) -> (Profile, Profile) {
+    let supply = 750.0 + 150.0 * rng.uniform();
+    let low = 100.0 * rng.uniform();
+    let t1 = 0.3 + 0.5 * rng.uniform();
+    let t2 = t1 + 3.0 + 2.0 * rng.uniform();
+    let a = profile(&[(0.0, supply), (t1, low), (t2, 600.0 + 300.0 * rng.uniform())], t2 + 4.0);
+    let mid = 450.0 + 150.0 * rng.uniform();
+    let b = profile(&[(0.0, supply), (t1, mid), (t1 + 3.0, low)], t1 + 7.0);
+    (a, b)
+}
+
+/// A robustness sweep over random hidden trucks (thresholds 400–650,
+/// contact 250–550 below them, hysteresis 0–150, nozzle areas 3–30 mm²),
+/// each fitted from the defaults and checked on manoeuvres it did not
+/// see. Slow: `cargo test --release --test calibrate_fit -- --ignored --nocapture`;
+/// `SWEEP_TRUCKS=N` sets the number, `SWEEP_SEED` the first seed,
+/// `SWEEP_PROFILES=1` draws the training manoeuvres at random too, and
+/// `SWEEP_PIPE=1` gives each truck a pipe length of 3–12 m that the fit
+/// does not know, and `SWEEP_FIT_PIPE=1` fits it too.
+#[test]
+#[ignore]
+fn sweep_random_trucks() {
+    let env = |k: &str, d: u64| std::env::var(k).ok().and_then(|s| s.parse().ok()).unwrap_or(d);
+    let (n, seed0) = (env("SWEEP_TRUCKS", 10) as usize, env("SWEEP_SEED", 1));
+    let (random_profiles, random_pipe) = (env("SWEEP_PROFILES", 0) == 1, env("SWEEP_PIPE", 0) == 1);
+    let mut keys = calibrate::default_fit_keys();
+    if env("SWEEP_FIT_PIPE", 0) == 1 {
+        keys.push("pipe_length_m".into());
+    }
+    let mut failures = 0;
+    let mut times = Vec::new();
+    for i in 0..n {
+        let mut rng = Rng(0x9e37_79b9_7f4a_7c15 ^ (seed0 + i as u64).wrapping_mul(0x1234_5678_9abc_def1));
+        let th = 400.0 + 250.0 * rng.uniform();
+        let ct = (250.0 + (th - 30.0 - 250.0).min(300.0) * rng.uniform()).min(th - 30.0);
+        let h = 150.0 * rng.uniform();
+        let a1 = (3f64.ln() + (30f64 / 3.0).ln() * rng.uniform()).exp();
+        let a2 = (3f64.ln() + (30f64 / 3.0).ln() * rng.uniform()).exp();
+        let mut truck = truck(th, ct, h, a1, a2);
+        if random_pipe {
+            truck.pipe_length_m = 3.0 + 9.0 * rng.uniform();
+        }
+        let (pa, pb) =
+            if random_profiles { random_training(&mut rng) } else { (release_and_reapply(), two_step()) };
+        let (a, _) = log("release-reapply", &truck, &pa, 2.0, &mut rng);
+        let (b, _) = log("two-step", &truck, &pb, 2.0, &mut rng);
+        let started = Instant::now();
+        let verbose = env("SWEEP_VERBOSE", 0) == 1;
+        let report = calibrate::fit(&ModelParams::default(), &keys, &[a, b], &mut |p| {
+            if verbose {
+                println!("  {p}");
+            }
+        });
+        let took = started.elapsed().as_secs_f64();
+        times.push(took);
+        let Ok(report) = report else {
+            println!("truck {i}: {th:.0}/{ct:.0}/{h:.0}/{a1:.1}/{a2:.1}: {}", report.unwrap_err());
+            failures += 1;
+            continue;
+        };
+        if verbose {
+            println!("{report}");
+        }
+        let mut worst: (f64, f64) = (0.0, 0.0);
+        for third in [staircase(), partial_cycle(), release_and_reapply()] {
+            let (c, truth) = log("third", &truck, &third, 2.0, &mut rng);
+            let ((rms, max), _) = predict(&report.params, &c, &truth);
+            worst = (worst.0.max(rms), worst.1.max(max));
+        }
+        let ok = worst.0 < 5.0 && worst.1 < 15.0;
+        failures += usize::from(!ok);
+        let p = &report.params;
+        println!(
+            "truck {i}: truth {th:.0}/{ct:.0}/{h:.0}/{a1:.2}/{a2:.2} pipe {:.1} m, fitted \
+             {:.0}/{:.0}/{:.0}/{:.2}/{:.2} pipe {:.1} m after {:.2} kPa, predict RMS {:.2} max {:.2} kPa, {took:.1} s {}",
+            truck.pipe_length_m,
+            p.threshold_kpa,
+            p.contact_kpa,
+            p.hysteresis_kpa,
+            p.nozzle1_area_mm2,
+            p.nozzle2_area_mm2,
+            p.pipe_length_m,
+            report.after.overall.rms_kpa,
+            worst.0,
+            worst.1,
+            if ok { "ok" } else { "FAIL" }
+        );
+    }
+    times.sort_by(f64::total_cmp);
+    println!("{failures} of {n} failed; median fit {:.1} s, slowest {:.1} s", times[n / 2], times[n - 1]);
+    assert_eq!(failures, 0);
+}
