@@ -784,23 +784,3 @@ fn committed_demo_log_is_what_make_demo_log_prints() {
     assert_eq!(epb as f64, seconds * 100.0 + 1.0);
     assert!((committed.lines().count() - epb) as f64 / seconds >= 2000.0);
 }
-
-/// Writes the input of the throughput figure (issue 3, README): a 10-minute
-/// bus log, EPB_Status every 10 ms through a release and apply every 30 s,
-/// among 2000 unrelated frames per second. Then, e.g.:
-/// `time target/release/epb-estimator replay /tmp/long.log -o /tmp/out.log`.
-/// Run: `EPB_LONG_LOG=/tmp/long.log cargo test --test replay -- --ignored write_the_throughput_log`.
-#[test]
-#[ignore = "writes a 50 MB log for the throughput measurement"]
-fn write_the_throughput_log() {
-    let path = std::env::var("EPB_LONG_LOG").unwrap_or_else(|_| "/tmp/long.log".into());
-    let breakpoints = (0..20).flat_map(|i| {
-        let t = 30.0 * f64::from(i);
-        [(t, 850.0), (t + 5.0, 50.0), (t + 20.0, 850.0)]
-    });
-    let profile = Profile { breakpoints: breakpoints.collect(), end_s: 600.0 };
-    let log = synth_log(&database(), &profile, &SynthOptions { other_fps: 2000, ..SynthOptions::default() })
-        .expect("synth");
-    std::fs::write(&path, &log).expect("write the log");
-    let _ = writeln!(std::io::stderr(), "{path}: {} lines, {} bytes", log.lines().count(), log.len());
-}
