@@ -2,7 +2,8 @@
 //!
 //! One dedicated thread steps every channel once per period. This module
 //! owns everything about *when* a tick runs; what a tick does is the
-//! caller's body (the engine in `run`, bare models in `latency`):
+//! caller's body (`service::engine`, fed from CAN in `run` and with
+//! synthetic frames in `latency`):
 //!
 //! - [`clock`]: CLOCK_MONOTONIC in ns and `clock_nanosleep(TIMER_ABSTIME)`.
 //!   Absolute deadlines, so neither the tick's run time nor a late wake
@@ -13,7 +14,8 @@
 //!   1 ns timer slack, and 256 KiB of stack touched in advance; with a
 //!   realtime priority, also a 0 µs PM QoS request on /dev/cpu_dma_latency
 //!   for the loop's life, so idle CPUs poll rather than halt (as cyclictest
-//!   does; on this project's VM it halves the average wake latency).
+//!   does; on this project's VM it took the average wake latency of an
+//!   idle machine from about 70 µs to about 40 µs).
 //!   Refusals are [`RtWarning`]s for the caller to log before the loop
 //!   starts.
 //! - [`ticker`]: the tick grid. A wake more than a period late makes every
@@ -36,8 +38,15 @@
 //! allocations with a counting global allocator; tests/rt_loop.rs pins the
 //! catch-up, stop and progress behaviours.
 //!
-//! `replay` drives the same body from a virtual clock instead (see
-//! [`Ticker::woke_at`]), so a recorded run reproduces exactly.
+//! `replay` steps the same engine in virtual time, without this module's
+//! clock; [`Ticker::woke_at`] is the grid arithmetic without the sleep.
+//!
+//! What the loop cannot fix is the kernel's preemption model: on a
+//! PREEMPT_NONE kernel (such as this project's VM) a SCHED_FIFO thread
+//! whose timer fires while another task is in a long system call waits
+//! for that call to yield, often hundreds of microseconds; cyclictest
+//! suffers the same. A gateway wants a PREEMPT (full) or PREEMPT_RT
+//! kernel; `latency` tells whether it has one that is good enough.
 
 pub mod clock;
 pub mod stats;
