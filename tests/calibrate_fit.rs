@@ -273,13 +273,17 @@ fn random_training(rng: &mut Rng) -> (Profile, Profile) {
 /// `SWEEP_TRUCKS=N` sets the number, `SWEEP_SEED` the first seed,
 /// `SWEEP_PROFILES=1` draws the training manoeuvres at random too, and
 /// `SWEEP_PIPE=1` gives each truck a pipe length of 3–12 m that the fit
-/// does not know, and `SWEEP_FIT_PIPE=1` fits it too.
+/// does not know, `SWEEP_FIT_PIPE=1` fits it too, `SWEEP_BASE=1` starts
+/// from a random configuration rather than the defaults, and
+/// `SWEEP_NOISE_MKPA` sets the noise (mkPa, default 2000).
 #[test]
 #[ignore]
 fn sweep_random_trucks() {
     let env = |k: &str, d: u64| std::env::var(k).ok().and_then(|s| s.parse().ok()).unwrap_or(d);
     let (n, seed0) = (env("SWEEP_TRUCKS", 10) as usize, env("SWEEP_SEED", 1));
     let (random_profiles, random_pipe) = (env("SWEEP_PROFILES", 0) == 1, env("SWEEP_PIPE", 0) == 1);
+    let random_base = env("SWEEP_BASE", 0) == 1;
+    let noise = env("SWEEP_NOISE_MKPA", 2000) as f64 * 1e-3;
     let mut keys = calibrate::default_fit_keys();
     if env("SWEEP_FIT_PIPE", 0) == 1 {
         keys.push("pipe_length_m".into());
@@ -299,11 +303,19 @@ fn sweep_random_trucks() {
         }
         let (pa, pb) =
             if random_profiles { random_training(&mut rng) } else { (release_and_reapply(), two_step()) };
-        let (a, _) = log("release-reapply", &truck, &pa, 2.0, &mut rng);
-        let (b, _) = log("two-step", &truck, &pb, 2.0, &mut rng);
+        let (a, _) = log("release-reapply", &truck, &pa, noise, &mut rng);
+        let (b, _) = log("two-step", &truck, &pb, noise, &mut rng);
+        let base = if random_base {
+            let th = 400.0 + 250.0 * rng.uniform();
+            let ct = 250.0 + (th - 300.0) * rng.uniform();
+            let area = |rng: &mut Rng| (3f64.ln() + (30f64 / 3.0).ln() * rng.uniform()).exp();
+            self::truck(th, ct, 150.0 * rng.uniform(), area(&mut rng), area(&mut rng))
+        } else {
+            ModelParams::default()
+        };
         let started = Instant::now();
         let verbose = env("SWEEP_VERBOSE", 0) == 1;
-        let report = calibrate::fit(&ModelParams::default(), &keys, &[a, b], &mut |p| {
+        let report = calibrate::fit(&base, &keys, &[a, b], &mut |p| {
             if verbose {
                 println!("  {p}");
             }
@@ -320,7 +332,7 @@ fn sweep_random_trucks() {
         }
         let mut worst: (f64, f64) = (0.0, 0.0);
         for third in [staircase(), partial_cycle(), release_and_reapply()] {
-            let (c, truth) = log("third", &truck, &third, 2.0, &mut rng);
+            let (c, truth) = log("third", &truck, &third, noise, &mut rng);
             let ((rms, max), _) = predict(&report.params, &c, &truth);
             worst = (worst.0.max(rms), worst.1.max(max));
         }

@@ -58,6 +58,10 @@ const SEARCH_POINTS_PER_KEY: usize = 64;
 const MAX_SEARCH_POINTS: usize = 400;
 const SEARCH_CHUNK: usize = 40;
 
+/// Iterations of the run from the best point with its nozzle areas
+/// swapped.
+const SWAP_ITERATIONS: usize = 30;
+
 /// LM runs from the best distinct search points (and one from the start).
 const STARTS: usize = ROUNDS[0].0 - 1;
 
@@ -500,6 +504,7 @@ pub fn fit(
         .collect();
     // The latest result of every start.
     let mut latest: Vec<Option<Run>> = (0..runs.len()).map(|_| None).collect();
+    let mut settled = false;
     'rounds: for (round, &(keep, iterations)) in ROUNDS.iter().enumerate() {
         runs.truncate(keep);
         let of = runs.len();
@@ -517,12 +522,40 @@ pub fn fit(
                 && latest.iter().flatten().filter(|d| agree(d, best)).count() >= 2
             {
                 runs.swap(0, b);
+                settled = true;
                 break 'rounds;
             }
         }
         runs.sort_by(|a, b| a.cost.total_cmp(&b.cost));
     }
-    let mut u = runs.into_iter().next().map_or(u_base, |r| r.u);
+    let mut best = runs.into_iter().next().unwrap_or(Run {
+        u: u_base,
+        cost: f64::INFINITY,
+        residuals: Vec::new(),
+        origin: 0,
+    });
+
+    // The two nozzles in series leave a second valley with their areas
+    // swapped (the pipe between them is all that tells them apart): a
+    // search that ended unsettled tries the swap of its best.
+    let nozzles =
+        ["nozzle1_area_mm2", "nozzle2_area_mm2"].map(|k| ctx.space.coords.iter().position(|c| c.key == k));
+    if let [Some(i), Some(j)] = nozzles
+        && !settled
+    {
+        ctx.stage.set(Stage::Swap);
+        let mut p = ctx.space.params(&best.u);
+        let (a, b) = (p.get(&ctx.space.coords[i].key), p.get(&ctx.space.coords[j].key));
+        if let (Some(a), Some(b)) = (a, b) {
+            let _ = p.set(&ctx.space.coords[i].key, b);
+            let _ = p.set(&ctx.space.coords[j].key, a);
+            let run = run_lm(&ctx, &ctx.space.u_of(&p), c0, SWAP_ITERATIONS);
+            if run.cost < best.cost {
+                best = run;
+            }
+        }
+    }
+    let mut u = best.u;
 
     // Refine with the robust scale of the residuals at the solution, the
     // start re-mapped so that a key on a bound can move off it; again if

@@ -88,6 +88,8 @@ pub enum Stage {
     /// Levenberg–Marquardt from one start point (`start` of `of`) in a
     /// round of successive halving.
     Fit { round: usize, start: usize, of: usize },
+    /// A run from the best point with the two nozzle areas swapped.
+    Swap,
     /// The last Levenberg–Marquardt run, with the robust scale re-estimated.
     Refine,
     /// Uncertainties and the after-fit residuals.
@@ -99,6 +101,7 @@ impl std::fmt::Display for Stage {
         match self {
             Stage::Search => f.write_str("search"),
             Stage::Fit { round, start, of } => write!(f, "fit {}:{}/{of}", round + 1, start + 1),
+            Stage::Swap => f.write_str("swap"),
             Stage::Refine => f.write_str("refine"),
             Stage::Report => f.write_str("report"),
         }

@@ -37,8 +37,11 @@ pub fn write_plot(
         };
         let (before_pts, before_stats) = estimate(&m_before);
         let (after_pts, after_stats) = estimate(&m_after);
+        // A log named by its path is labelled by its file name.
+        let name =
+            Path::new(&m.name).file_name().map_or(m.name.clone(), |f| f.to_string_lossy().into_owned());
         panels.push(Panel {
-            y_label: format!("{} (kPa)", m.name),
+            y_label: format!("{name} (kPa)"),
             series: vec![
                 Series {
                     name: "EPB".into(),
