@@ -90,6 +90,29 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Fit model parameters to logs that also carry a measured chamber pressure.
+    Calibrate {
+        /// Configuration file (default: the bundled one); the fit starts
+        /// from its first channel's parameters.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// The measured pressure, MESSAGE.SIGNAL.
+        #[arg(long, value_name = "MESSAGE.SIGNAL", default_value = "EPB_TestRig.TR_ChamberPressure")]
+        measured: String,
+        /// Keys to fit, comma-separated (default: threshold_kpa, contact_kpa,
+        /// hysteresis_kpa, nozzle1_area_mm2, nozzle2_area_mm2).
+        #[arg(long, value_name = "KEY,KEY...")]
+        fit: Option<String>,
+        /// Write the fitted `[model]` TOML fragment here.
+        #[arg(short = 'o', long = "output")]
+        output: Option<PathBuf>,
+        /// Write an SVG of measured against estimated pressure, before and after.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// candump -L logs of the manoeuvres.
+        #[arg(required = true)]
+        logs: Vec<PathBuf>,
+    },
     /// Load the configuration and DBC, print the resolved plan.
     CheckConfig {
         /// Configuration file (default: the bundled one).
@@ -102,9 +125,27 @@ fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {
-            let status = if e.use_stderr() { exit::USAGE } else { exit::OK };
-            let _ = e.print();
-            return ExitCode::from(status as u8);
+            if !e.use_stderr() {
+                // --help and --version: clap's full text on stdout.
+                let _ = e.print();
+                return ExitCode::SUCCESS;
+            }
+            if e.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                eprintln!("epb-estimator: no command given (see epb-estimator --help)");
+                return ExitCode::from(exit::USAGE as u8);
+            }
+            // A usage error is one line, as every error is (SPEC.md).
+            let text = e.render().to_string();
+            let message: Vec<&str> = text
+                .lines()
+                .map(str::trim)
+                .take_while(|l| !l.starts_with("Usage:") && !l.starts_with("For more information"))
+                .filter(|l| !l.is_empty())
+                .collect();
+            let message = message.join(" ");
+            let message = message.trim_start_matches("error: ");
+            eprintln!("epb-estimator: {message} (see epb-estimator --help)");
+            return ExitCode::from(exit::USAGE as u8);
         }
     };
     match dispatch(cli.command) {
@@ -129,10 +170,31 @@ fn dispatch(command: Command) -> Result<(), CliError> {
             })
         }
         Command::Replay { config, input, output, csv, plot, measured } => {
-            let args = service::replay::ReplayArgs { config, input, output, csv, plot, measured };
-            service::replay::run(&args).map(|_| ())
+            let residual_input = input.clone().zip(measured.clone());
+            let args =
+                service::replay::ReplayArgs { config: config.clone(), input, output, csv, plot, measured };
+            service::replay::run(&args)?;
+            match residual_input {
+                Some((input, measured)) => {
+                    service::calibrate::residuals(config.as_deref(), &input, &measured)
+                }
+                None if args.measured.is_some() => Err(CliError::usage(
+                    "replay --measured needs an INPUT log that carries the measured signal",
+                )),
+                None => Ok(()),
+            }
         }
         Command::CheckConfig { config } => service::check_config(config.as_deref()),
+        Command::Calibrate { config, measured, fit, output, plot, logs } => {
+            service::calibrate::run(&service::calibrate::CalibrateArgs {
+                config,
+                measured,
+                fit,
+                output,
+                plot,
+                logs,
+            })
+        }
         Command::Latency { config, seconds, json } => {
             service::latency::run(&service::latency::LatencyArgs { config, seconds, json })
         }

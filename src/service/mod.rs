@@ -1,5 +1,6 @@
 //! The service: wires configuration, CAN and the loop into the commands.
 
+pub mod calibrate;
 pub mod engine;
 pub mod latency;
 pub mod notify;
