@@ -9,6 +9,33 @@
 
 use serde::{Deserialize, Serialize};
 
+/// Calls `$m!` with every field of [`ModelParams`]: the one list of them
+/// that `get` and `set` expand.
+macro_rules! model_keys {
+    ($m:ident) => {
+        $m!(
+            gamma,
+            gas_constant_j_per_kg_k,
+            temperature_k,
+            atmosphere_kpa,
+            discharge_coefficient,
+            laminar_ratio,
+            nozzle1_area_mm2,
+            nozzle2_area_mm2,
+            pipe_diameter_mm,
+            pipe_length_m,
+            piston_area_cm2,
+            threshold_kpa,
+            contact_kpa,
+            free_stroke_mm,
+            max_stroke_mm,
+            brake_stiffness_kn_per_m,
+            chamber_volume_l,
+            hysteresis_kpa
+        )
+    };
+}
+
 /// One parameter set, as it appears under `[model]` or in a channel.
 /// Gauge pressures in kPa, lengths in the unit their key names.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -198,26 +225,7 @@ impl ModelParams {
                 }
             };
         }
-        table!(
-            gamma,
-            gas_constant_j_per_kg_k,
-            temperature_k,
-            atmosphere_kpa,
-            discharge_coefficient,
-            laminar_ratio,
-            nozzle1_area_mm2,
-            nozzle2_area_mm2,
-            pipe_diameter_mm,
-            pipe_length_m,
-            piston_area_cm2,
-            threshold_kpa,
-            contact_kpa,
-            free_stroke_mm,
-            max_stroke_mm,
-            brake_stiffness_kn_per_m,
-            chamber_volume_l,
-            hysteresis_kpa
-        )
+        model_keys!(table)
     }
 
     fn field_mut(&mut self, key: &str) -> Option<&mut f64> {
@@ -229,26 +237,7 @@ impl ModelParams {
                 }
             };
         }
-        table!(
-            gamma,
-            gas_constant_j_per_kg_k,
-            temperature_k,
-            atmosphere_kpa,
-            discharge_coefficient,
-            laminar_ratio,
-            nozzle1_area_mm2,
-            nozzle2_area_mm2,
-            pipe_diameter_mm,
-            pipe_length_m,
-            piston_area_cm2,
-            threshold_kpa,
-            contact_kpa,
-            free_stroke_mm,
-            max_stroke_mm,
-            brake_stiffness_kn_per_m,
-            chamber_volume_l,
-            hysteresis_kpa
-        )
+        model_keys!(table)
     }
 
     /// Checks every key against its range (the [`KEYS`] table) and then the
