@@ -220,6 +220,36 @@ fn the_toml_fragment_reads_back_as_the_fitted_model() {
 }
 
 #[test]
+fn keys_the_logs_cannot_separate_or_do_not_show_are_warned_about() {
+    let truck = truck(560.0, 430.0, 95.0, 7.0, 13.0);
+    let mut rng = Rng(31);
+    let (a, _) = log("release-reapply", &truck, &release_and_reapply(), 2.0, &mut rng);
+    // Cd multiplies both areas: the logs fix Cd·A₁ and Cd·A₂, not three keys.
+    let keys: Vec<String> =
+        ["nozzle1_area_mm2", "nozzle2_area_mm2", "discharge_coefficient"].map(String::from).to_vec();
+    let report = calibrate::fit(&truck, &keys, std::slice::from_ref(&a), &mut |_| {}).unwrap();
+    println!("{report}");
+    assert!(
+        report.warnings.iter().any(|w| w.contains("correlated") || w.contains("near singular")),
+        "{report}"
+    );
+    // The foundation brake acts only below the contact pressure, which a
+    // stop at 470 kPa never reaches.
+    let (b, _) = log("stop", &truck, &profile(&[(0.0, 850.0), (0.5, 470.0)], 5.0), 2.0, &mut rng);
+    let keys: Vec<String> = ["threshold_kpa", "brake_stiffness_kn_per_m"].map(String::from).to_vec();
+    let report = calibrate::fit(&truck, &keys, &[b], &mut |_| {}).unwrap();
+    println!("{report}");
+    let stiffness = &report.fitted[1];
+    assert!(stiffness.sigma.is_none() && stiffness.sensitivity_kpa < 0.2, "{report}");
+    assert_eq!(stiffness.value, truck.brake_stiffness_kn_per_m, "it keeps its starting value");
+    assert!(
+        report.warnings.iter().any(|w| w.starts_with("brake_stiffness_kn_per_m: not identifiable")),
+        "{report}"
+    );
+    assert!((report.params.threshold_kpa - 560.0).abs() < 5.0, "{report}");
+}
+
+#[test]
 fn residuals_of_the_true_truck_are_the_measurement_noise() {
     let truck = truck(560.0, 430.0, 95.0, 7.0, 13.0);
     let mut rng = Rng(21);

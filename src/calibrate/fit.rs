@@ -58,6 +58,11 @@ const SEARCH_POINTS_PER_KEY: usize = 64;
 const MAX_SEARCH_POINTS: usize = 400;
 const SEARCH_CHUNK: usize = 40;
 
+/// A key whose starting value raises the robust cost by no more than
+/// this (kPa², a Δχ² of 10⁻³ or less at 2 kPa of noise) is not shown by
+/// the logs and keeps its starting value.
+const UNSEEN_COST: f64 = 2e-3;
+
 /// Iterations of the run from the best point with its nozzle areas
 /// swapped.
 const SWAP_ITERATIONS: usize = 30;
@@ -574,9 +579,23 @@ pub fn fit(
     }
 
     ctx.stage.set(Stage::Report);
-    let fitted = ctx.space.params(&u);
-    let r = ctx.eval(&u, 0).unwrap_or_default();
+    let mut fitted = ctx.space.params(&u);
+    let mut r = ctx.eval(&u, 0).unwrap_or_default();
     let c = scale(&r);
+    // A key the logs do not show has wandered with the search: where its
+    // starting value explains the logs as well, it keeps that.
+    let mut cost = robust_cost(&r, c);
+    for coord in &ctx.space.coords {
+        let mut p = fitted.clone();
+        let _ = p.set(&coord.key, base.get(&coord.key).unwrap_or(f64::NAN));
+        ctx.evaluations.set(ctx.evaluations.get() + 1);
+        if let Some(rp) = ctx.data.residuals(&p, 0)
+            && robust_cost(&rp, c) <= cost + UNSEEN_COST
+        {
+            cost = robust_cost(&rp, c);
+            (fitted, r) = (p, rp);
+        }
+    }
     if !r.is_empty() {
         ctx.report(&r, c);
     }

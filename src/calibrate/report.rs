@@ -213,10 +213,15 @@ pub(super) fn build(
     }
     for (i, f) in keys.iter().enumerate() {
         if sensitivity[i] < MIN_SENSITIVITY_KPA {
+            let kept = if f.value == round6(f.initial) {
+                format!("it keeps its starting value {}", f.value)
+            } else {
+                format!("its value {} rests on next to nothing", f.value)
+            };
             warnings.push(format!(
                 "{}: not identifiable: the logs do not show it (a 10 % change moves the estimate by \
-                 {:.2} kPa RMS); its value {} is only the start",
-                f.key, sensitivity[i], f.value
+                 {:.2} kPa RMS); {kept}",
+                f.key, sensitivity[i]
             ));
             continue;
         }
