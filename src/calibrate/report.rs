@@ -22,8 +22,8 @@ use crate::model::{Derived, ModelParams, substeps_for};
 /// Relative step of the finite differences for the uncertainty.
 const STEP_REL: f64 = 2e-3;
 
-/// A key whose 10 % change moves the estimate by less than this (kPa RMS)
-/// is not shown by the logs.
+/// A key whose 10 % change moves the estimate by less than this (kPa) at
+/// every sample is not shown by the logs.
 const MIN_SENSITIVITY_KPA: f64 = 0.2;
 
 /// Warn above this relative 1σ uncertainty.
@@ -46,8 +46,8 @@ pub struct FittedKey {
     pub sigma: Option<f64>,
     /// `Some(("lower" | "upper", bound))` when the value ended on a bound.
     pub at_bound: Option<(&'static str, f64)>,
-    /// RMS change of the estimated pressure (kPa) for a 10 % change of the
-    /// key (of 1 % of its range where that is larger).
+    /// The largest change of the estimated pressure (kPa) at any sample for
+    /// a 10 % change of the key (of 1 % of its range where that is larger).
     pub sensitivity_kpa: f64,
 }
 
@@ -153,7 +153,7 @@ pub(super) fn build(
             }
         }
     }
-    let sensitivity: Vec<f64> = (0..n).map(|j| rms(jac.column(j).as_slice()) * 0.1 * scales[j]).collect();
+    let sensitivity: Vec<f64> = (0..n).map(|j| jac.column(j).amax() * 0.1 * scales[j]).collect();
     let shown: Vec<usize> = (0..n).filter(|&j| sensitivity[j] >= MIN_SENSITIVITY_KPA).collect();
 
     // Cov = σ²·(JᵀWJ)⁻¹ over the keys the logs show.
@@ -220,7 +220,7 @@ pub(super) fn build(
             };
             warnings.push(format!(
                 "{}: not identifiable: the logs do not show it (a 10 % change moves the estimate by \
-                 {:.2} kPa RMS); {kept}",
+                 {:.2} kPa at most); {kept}",
                 f.key, sensitivity[i]
             ));
             continue;
@@ -259,13 +259,20 @@ pub(super) fn build(
     warnings.extend(excitation::after_fit(&params, &space.keys(), data.manoeuvres));
     // With the truck's own parameters the residuals are the noise alone.
     let noise = counts.noise_kpa;
-    for (name, a) in &after.per_manoeuvre {
-        if a.rms_kpa > 1.5 * noise + 0.5 {
+    // Outliers aside: they are reported on their own.
+    for (range, (name, _)) in data.ranges.iter().zip(&after.per_manoeuvre) {
+        let inliers: Vec<f64> = r
+            .get(range.clone())
+            .unwrap_or_default()
+            .iter()
+            .copied()
+            .filter(|r| r.abs() <= 5.0 * sigma_robust)
+            .collect();
+        let left = rms(&inliers);
+        if left > 1.5 * noise + 0.5 {
             warnings.push(format!(
-                "{name}: the fit leaves {:.2} kPa RMS (max {:.2}), well above the measurement noise of \
-                 {noise:.2} kPa: the model does not explain this log fully (a sensor offset, a key that \
-                 is not fitted?)",
-                a.rms_kpa, a.max_abs_kpa
+                "{name}: the fit leaves {left:.2} kPa RMS, well above the measurement noise of {noise:.2} kPa: \
+                 the model does not explain this log fully (a sensor offset, a key that is not fitted?)"
             ));
         }
     }
