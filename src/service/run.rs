@@ -277,6 +277,8 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             missed = s.missed,
             p99_us = s.p99_ns as f64 / 1e3,
             max_us = s.max_ns as f64 / 1e3,
+            frames_received = counters.rx_frames.load(Ordering::Relaxed),
+            frames_sent = counters.tx_sent.load(Ordering::Relaxed),
             "loop stopped"
         );
     }
