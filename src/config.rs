@@ -90,6 +90,18 @@ pub enum InputMatch {
     Pgn,
 }
 
+/// The input message's checksum algorithm (`input_checksum`).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+pub enum ChecksumKind {
+    /// CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xor-out 0xFF) over every byte
+    /// of the frame but the checksum's own, in order.
+    #[serde(rename = "crc8-sae-j1850")]
+    Crc8SaeJ1850,
+    /// Not checked.
+    #[serde(rename = "none")]
+    None,
+}
+
 /// One `[[channels]]` entry: one brake circuit.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -103,6 +115,18 @@ pub struct ChannelSection {
     pub input_match: InputMatch,
     /// With `input_match = "pgn"`: accept only this J1939 source address.
     pub input_source_address: Option<u8>,
+    /// The input message's rolling counter: frames that repeat it, step
+    /// back or jump more than `max_counter_step` are rejected (README
+    /// "Input integrity").
+    pub input_counter_signal: Option<String>,
+    /// The largest accepted counter step: 1 plus the frames that may be
+    /// lost in between.
+    #[serde(default = "default_max_counter_step")]
+    pub max_counter_step: u32,
+    /// The input message's checksum byte, and its algorithm (default
+    /// CRC-8 SAE J1850 when a signal is named).
+    pub input_checksum_signal: Option<String>,
+    pub input_checksum: Option<ChecksumKind>,
     #[serde(default = "default_pressure_message")]
     pub pressure_message: String,
     #[serde(default = "default_mechanics_message")]
@@ -147,6 +171,9 @@ fn default_mechanics_message() -> String {
 }
 fn default_health_message() -> String {
     "EPBE_Health".into()
+}
+fn default_max_counter_step() -> u32 {
+    3
 }
 fn default_stale() -> u32 {
     100
@@ -288,6 +315,16 @@ impl Config {
                 return Err(invalid(format!(
                     "{at}: valid_min_kpa = {} must be below valid_max_kpa = {}",
                     section.valid_min_kpa, section.valid_max_kpa
+                )));
+            }
+            if section.max_counter_step == 0 {
+                return Err(invalid(format!("{at}: max_counter_step must be at least 1")));
+            }
+            if section.input_checksum == Some(ChecksumKind::Crc8SaeJ1850)
+                && section.input_checksum_signal.is_none()
+            {
+                return Err(invalid(format!(
+                    "{at}: input_checksum = \"crc8-sae-j1850\" needs input_checksum_signal"
                 )));
             }
             if section.input_source_address.is_some() && section.input_match != InputMatch::Pgn {

@@ -92,9 +92,18 @@ pub enum PlanError {
     DuplicateSignal,
     #[error("length {0} bytes is more than 64")]
     Size(u64),
-    #[error("standard ID 0x{0:X} does not fit in 11 bits")]
-    StandardId(u16),
+    #[error("standard ID 0x{0:X} does not fit in 11 bits (a 29-bit ID is written with bit 31 set)")]
+    StandardId(u64),
+    #[error("is multiplexed (m{0}) but the message has no single multiplexor (M) to select it")]
+    NoMultiplexor(u64),
+    #[error("SG_MUL_VAL_ names {0}, which is not a multiplexor of the message")]
+    UnknownMultiplexor(String),
+    #[error("its multiplexors form a loop or a chain deeper than {MAX_MUX_DEPTH} levels")]
+    MuxDepth,
 }
+
+/// The deepest chain of multiplexors a signal may sit behind.
+const MAX_MUX_DEPTH: usize = 8;
 
 /// Why a decoded value must not be used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -175,6 +184,39 @@ pub struct SignalPlan {
     int_offset: Option<i128>,
     /// Value table as (raw pattern, description), sorted by raw pattern.
     choices: Vec<(u64, String)>,
+    /// When the signal is present: every level must select it (empty for
+    /// a plain signal). Filled in by [`MessagePlan::compile`].
+    mux: Vec<MuxLevel>,
+}
+
+/// One level of a multiplexing condition: the multiplexor's raw value must
+/// lie in one of `ranges` (inclusive). Simple multiplexing (`mN`) is one
+/// level with the range N..=N; extended multiplexing (`SG_MUL_VAL_`) may
+/// give several ranges, and a multiplexor that is itself multiplexed
+/// (`mNM`) adds its own levels, so a condition is the whole chain.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MuxLevel {
+    /// The multiplexor signal, without a condition of its own.
+    pub multiplexor: SignalPlan,
+    pub ranges: Vec<(u64, u64)>,
+}
+
+impl MuxLevel {
+    fn selects(&self, data: &[u8]) -> bool {
+        let raw = self.multiplexor.extract_raw(data);
+        self.ranges.iter().any(|&(lo, hi)| (lo..=hi).contains(&raw))
+    }
+}
+
+impl fmt::Display for MuxLevel {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} in ", self.multiplexor.name())?;
+        for (i, (lo, hi)) in self.ranges.iter().enumerate() {
+            let sep = if i == 0 { "" } else { "," };
+            if lo == hi { write!(f, "{sep}{lo}")? } else { write!(f, "{sep}{lo}..={hi}")? }
+        }
+        Ok(())
+    }
 }
 
 impl SignalPlan {
@@ -246,6 +288,7 @@ impl SignalPlan {
             int_factor: exact_integer(sig.factor),
             int_offset: exact_integer(sig.offset),
             choices: Vec::new(),
+            mux: Vec::new(),
         };
         plan.compute_raw_range();
         Ok(plan)
@@ -347,6 +390,44 @@ impl SignalPlan {
     /// The value table as (raw value, description), sorted by raw value.
     pub fn choices(&self) -> &[(u64, String)] {
         &self.choices
+    }
+
+    /// The multiplexing condition, outermost level last; empty when the
+    /// signal is in every frame of its message.
+    pub fn mux_condition(&self) -> &[MuxLevel] {
+        &self.mux
+    }
+
+    /// Whether the frame carries this signal: every multiplexor level
+    /// selects it. Always true for a plain signal. No allocation.
+    #[inline]
+    pub fn is_selected(&self, data: &[u8]) -> bool {
+        self.mux.iter().all(|level| level.selects(data))
+    }
+
+    /// The condition in words, for `check-config`: `always`, or
+    /// `Mux in 2 and Outer in 0..=3`.
+    pub fn describe_condition(&self) -> String {
+        if self.mux.is_empty() {
+            return "in every frame".to_string();
+        }
+        let levels: Vec<String> = self.mux.iter().map(ToString::to_string).collect();
+        format!("when {}", levels.join(" and "))
+    }
+
+    /// The byte an 8-bit signal fills exactly, in either byte order.
+    pub fn first_byte_if_whole(&self) -> Option<usize> {
+        (self.length == 8 && self.first_bit.is_multiple_of(8)).then_some(usize::from(self.first_bit / 8))
+    }
+
+    /// The value type in words: unsigned, signed, float32, float64.
+    pub fn kind_name(&self) -> &'static str {
+        match self.kind {
+            ValueKind::Unsigned => "unsigned",
+            ValueKind::Signed => "signed",
+            ValueKind::Float32 => "float32",
+            ValueKind::Float64 => "float64",
+        }
     }
 
     /// The raw bits of the signal, right-aligned. Bytes beyond `data` read
@@ -604,13 +685,24 @@ pub struct MessagePlan {
 impl MessagePlan {
     /// Compiles a message of `dbc`: its signals with their value tables,
     /// comments and float types, and its cycle time.
-    pub fn compile(msg: &can_dbc::Message, dbc: &can_dbc::Dbc) -> Result<MessagePlan, CodecError> {
+    ///
+    /// `raw_id` is the ID as the `BO_` line writes it, when known: can-dbc
+    /// keeps only the low 16 bits of a standard ID, so 0x10000400 written
+    /// without bit 31 would otherwise pass as 0x400.
+    pub fn compile(
+        msg: &can_dbc::Message,
+        dbc: &can_dbc::Dbc,
+        raw_id: Option<u64>,
+    ) -> Result<MessagePlan, CodecError> {
         let fail = |problem| CodecError::Message { message: msg.name.clone(), problem };
         let (id, extended) = match msg.id {
-            can_dbc::MessageId::Standard(id) if id > 0x7FF => {
-                return Err(fail(PlanError::StandardId(id)));
+            can_dbc::MessageId::Standard(truncated) => {
+                let raw = raw_id.unwrap_or(u64::from(truncated));
+                if raw > 0x7FF {
+                    return Err(fail(PlanError::StandardId(raw)));
+                }
+                (raw as u32, false)
             }
-            can_dbc::MessageId::Standard(id) => (u32::from(id), false),
             can_dbc::MessageId::Extended(id) => (id, true),
         };
         let len = match usize::try_from(msg.size) {
@@ -650,10 +742,27 @@ impl MessagePlan {
                 plan.choices = choices;
             }
             plan.comment = dbc.signal_comment(msg.id, &sig.name).map(str::to_owned);
-            if let Some(other) = signals.iter().find(|s| overlaps(s, &plan)) {
-                return Err(signal_fail(PlanError::Overlap(other.name.clone())));
-            }
             signals.push(plan);
+        }
+        // Multiplexing conditions, once every signal is known; then the
+        // overlap check, which needs them.
+        let mut conditions = Vec::with_capacity(signals.len());
+        for i in 0..signals.len() {
+            let levels = mux_levels(msg, dbc, &signals, i, 0).map_err(|problem| {
+                in_message(CodecError::Signal { signal: signals[i].name.clone(), problem })
+            })?;
+            conditions.push(levels);
+        }
+        for (plan, levels) in signals.iter_mut().zip(conditions) {
+            plan.mux = levels;
+        }
+        for (i, plan) in signals.iter().enumerate() {
+            if let Some(other) = signals[..i].iter().find(|s| overlaps(s, plan)) {
+                return Err(in_message(CodecError::Signal {
+                    signal: plan.name.clone(),
+                    problem: PlanError::Overlap(other.name.clone()),
+                }));
+            }
         }
         let mut unused = [0u8; MAX_PAYLOAD];
         unused[..len].fill(0xFF);
@@ -709,18 +818,78 @@ impl MessagePlan {
     }
 }
 
+/// The multiplexing condition of signal `i`: its own level (from
+/// `SG_MUL_VAL_` when the DBC has one for it, else the message's one `M`
+/// signal with the `mN` value), then its multiplexor's levels, and so on.
+fn mux_levels(
+    msg: &can_dbc::Message,
+    dbc: &can_dbc::Dbc,
+    signals: &[SignalPlan],
+    i: usize,
+    depth: usize,
+) -> Result<Vec<MuxLevel>, PlanError> {
+    let value = match signals[i].multiplex {
+        Multiplex::Plain | Multiplex::Multiplexor => return Ok(Vec::new()),
+        Multiplex::MultiplexedBy(v) | Multiplex::MultiplexorMultiplexedBy(v) => v,
+    };
+    if depth >= MAX_MUX_DEPTH {
+        return Err(PlanError::MuxDepth);
+    }
+    let is_switch = |s: &SignalPlan| {
+        matches!(s.multiplex, Multiplex::Multiplexor | Multiplex::MultiplexorMultiplexedBy(_))
+    };
+    let mut direct: Vec<(usize, Vec<(u64, u64)>)> = Vec::new();
+    for entry in
+        dbc.extended_multiplex.iter().filter(|e| e.message_id == msg.id && e.signal_name == signals[i].name)
+    {
+        let j = signals
+            .iter()
+            .position(|s| s.name == entry.multiplexor_signal_name && is_switch(s))
+            .ok_or_else(|| PlanError::UnknownMultiplexor(entry.multiplexor_signal_name.clone()))?;
+        let mut ranges: Vec<(u64, u64)> = entry
+            .mappings
+            .iter()
+            .map(|m| (m.min_value.min(m.max_value), m.max_value.max(m.min_value)))
+            .collect();
+        if ranges.is_empty() {
+            ranges.push((value, value));
+        }
+        direct.push((j, ranges));
+    }
+    if direct.is_empty() {
+        let mut switches = signals.iter().enumerate().filter(|(_, s)| s.multiplex == Multiplex::Multiplexor);
+        match (switches.next(), switches.next()) {
+            (Some((j, _)), None) => direct.push((j, vec![(value, value)])),
+            _ => return Err(PlanError::NoMultiplexor(value)),
+        }
+    }
+    let mut levels = Vec::new();
+    for (j, ranges) in direct {
+        if j == i {
+            return Err(PlanError::MuxDepth);
+        }
+        let mut multiplexor = signals[j].clone();
+        multiplexor.mux.clear();
+        levels.push(MuxLevel { multiplexor, ranges });
+        levels.extend(mux_levels(msg, dbc, signals, j, depth + 1)?);
+    }
+    Ok(levels)
+}
+
+/// Whether two signals' conditions exclude each other: some multiplexor
+/// must hold values from two disjoint sets.
+fn exclusive(a: &SignalPlan, b: &SignalPlan) -> bool {
+    a.mux.iter().any(|la| {
+        b.mux.iter().any(|lb| {
+            la.multiplexor.name == lb.multiplexor.name
+                && !la.ranges.iter().any(|&(l1, h1)| lb.ranges.iter().any(|&(l2, h2)| l1 <= h2 && l2 <= h1))
+        })
+    })
+}
+
 /// Whether two signals of a message can be present together and share bits.
 fn overlaps(a: &SignalPlan, b: &SignalPlan) -> bool {
-    let value = |m: Multiplex| match m {
-        Multiplex::Plain | Multiplex::Multiplexor => None,
-        Multiplex::MultiplexedBy(v) | Multiplex::MultiplexorMultiplexedBy(v) => Some(v),
-    };
-    if let (Some(x), Some(y)) = (value(a.multiplex), value(b.multiplex))
-        && x != y
-    {
-        return false;
-    }
-    a.bit_ids().any(|bit| b.bit_ids().any(|other| other == bit))
+    !exclusive(a, b) && a.bit_ids().any(|bit| b.bit_ids().any(|other| other == bit))
 }
 
 /// The parameter group number of a 29-bit J1939 ID: PDU1 formats (PF < 240)
@@ -730,19 +899,82 @@ pub fn j1939_pgn(id: u32) -> u32 {
     if (pgn >> 8) & 0xFF < 240 { pgn & 0x3_FF00 } else { pgn }
 }
 
-/// Every message of one or more DBC files, compiled.
+/// Why a message was left out of a [`Database`] (see [`LeftOut`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum LeftOutKind {
+    /// Longer than 64 bytes: a J1939 multi-packet parameter group.
+    TooLong,
+    /// A standard ID that does not fit 11 bits.
+    StandardId,
+    /// Two signals that share bits while both can be present.
+    Overlap,
+    /// A signal with bits outside the message's frame.
+    OutsideFrame,
+    /// The same ID or name already defined, differently.
+    Duplicate,
+    /// Anything else the codec does not take (a zero factor, a float of
+    /// the wrong length, a multiplexed signal without multiplexor, ...).
+    Other,
+}
+
+impl LeftOutKind {
+    fn describe(self) -> &'static str {
+        match self {
+            LeftOutKind::TooLong => "longer than 64 bytes",
+            LeftOutKind::StandardId => "a standard ID over 11 bits",
+            LeftOutKind::Overlap => "overlapping signals",
+            LeftOutKind::OutsideFrame => "signals outside the frame",
+            LeftOutKind::Duplicate => "a second, different definition of an ID or name",
+            LeftOutKind::Other => "constructs the codec does not take",
+        }
+    }
+
+    fn of(e: &CodecError) -> LeftOutKind {
+        match e {
+            CodecError::InMessage { inner, .. } | CodecError::InFile { inner, .. } => LeftOutKind::of(inner),
+            CodecError::Message { problem, .. } | CodecError::Signal { problem, .. } => match problem {
+                PlanError::Size(_) => LeftOutKind::TooLong,
+                PlanError::StandardId(_) => LeftOutKind::StandardId,
+                PlanError::Overlap(_) => LeftOutKind::Overlap,
+                PlanError::DoesNotFit { .. } | PlanError::StartBit(_) => LeftOutKind::OutsideFrame,
+                _ => LeftOutKind::Other,
+            },
+            CodecError::DuplicateId { .. } | CodecError::DuplicateName { .. } => LeftOutKind::Duplicate,
+            _ => LeftOutKind::Other,
+        }
+    }
+}
+
+/// A message of a DBC that the codec could not take. It is left out of
+/// the database with a warning; a channel that uses it is a configuration
+/// error that quotes `reason` (SPEC.md `check-config`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LeftOut {
+    pub name: String,
+    /// The frame (ID, extended) it claims, when that is a valid one.
+    pub frame: Option<(u32, bool)>,
+    pub origin: String,
+    pub kind: LeftOutKind,
+    /// The one-line reason, naming the file, message and signal.
+    pub reason: String,
+}
+
+/// Every message of one or more DBC files, compiled, and the messages that
+/// could not be.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Database {
     messages: Vec<MessagePlan>,
+    left_out: Vec<LeftOut>,
 }
 
 impl Database {
     /// Reads, compiles and merges DBC files. The same message in two files
-    /// is fine; the same ID, or the same name, defined differently is not.
+    /// is fine; the same ID, or the same name, defined differently leaves
+    /// the later definition out (see [`Database::left_out`]).
     pub fn load(paths: &[PathBuf]) -> Result<Database, CodecError> {
         let mut db = Database::default();
         for path in paths {
-            db.merge(Database::load_file(path)?)?;
+            db.merge(Database::load_file(path)?);
         }
         Ok(db)
     }
@@ -762,55 +994,125 @@ impl Database {
     }
 
     /// Compiles DBC text; `origin` names it in errors (a path, or
-    /// "<bundled>").
+    /// "<bundled>"). Only a file that is not DBC at all is an error; a
+    /// message the codec cannot take is left out (see [`Database::left_out`]).
     pub fn from_str(text: &str, origin: &str) -> Result<Database, CodecError> {
         let text = text.strip_prefix('\u{feff}').unwrap_or(text);
         let dbc = can_dbc::Dbc::try_from(text).map_err(|e| dbc_error(&e, origin))?;
+        let raw_ids = raw_message_ids(text);
         let mut db = Database::default();
         for msg in &dbc.messages {
             if msg.name == INDEPENDENT_SIGNALS_MESSAGE {
                 continue;
             }
-            let mut plan = MessagePlan::compile(msg, &dbc)
-                .map_err(|e| CodecError::InFile { origin: origin.to_owned(), inner: Box::new(e) })?;
-            plan.origin = origin.to_owned();
-            db.add(plan)?;
+            let raw_id = raw_ids.get(msg.name.as_str()).and_then(|ids| {
+                ids.iter().copied().find(|&raw| match msg.id {
+                    can_dbc::MessageId::Standard(low) => raw as u16 == low && raw & (1 << 31) == 0,
+                    can_dbc::MessageId::Extended(id) => raw & 0x1FFF_FFFF == u64::from(id),
+                })
+            });
+            match MessagePlan::compile(msg, &dbc, raw_id) {
+                Ok(mut plan) => {
+                    plan.origin = origin.to_owned();
+                    db.add(plan);
+                }
+                Err(e) => {
+                    let frame = match msg.id {
+                        can_dbc::MessageId::Standard(_) => {
+                            raw_id.filter(|&raw| raw <= 0x7FF).map(|raw| (raw as u32, false))
+                        }
+                        can_dbc::MessageId::Extended(id) => Some((id, true)),
+                    };
+                    db.left_out.push(LeftOut {
+                        name: msg.name.clone(),
+                        frame,
+                        origin: origin.to_owned(),
+                        kind: LeftOutKind::of(&e),
+                        reason: format!("{origin}: {e}"),
+                    });
+                }
+            }
         }
         Ok(db)
     }
 
     /// Adds the messages of `other`, under the rules of [`Database::load`].
-    pub fn merge(&mut self, other: Database) -> Result<(), CodecError> {
+    pub fn merge(&mut self, other: Database) {
+        self.left_out.extend(other.left_out);
         for plan in other.messages {
-            self.add(plan)?;
+            self.add(plan);
         }
-        Ok(())
     }
 
-    fn add(&mut self, plan: MessagePlan) -> Result<(), CodecError> {
+    fn add(&mut self, plan: MessagePlan) {
         let same_frame = |m: &&MessagePlan| m.id == plan.id && m.extended == plan.extended;
-        if let Some(first) = self.messages.iter().find(same_frame) {
+        let conflict = if let Some(first) = self.messages.iter().find(same_frame) {
             if same_definition(first, &plan) {
-                return Ok(());
+                return;
             }
-            return Err(CodecError::DuplicateId {
-                origin: plan.origin,
+            CodecError::DuplicateId {
+                origin: plan.origin.clone(),
                 first_origin: first.origin.clone(),
-                name: plan.name,
+                name: plan.name.clone(),
                 id: plan.id,
-            });
-        }
-        if let Some(first) = self.messages.iter().find(|m| m.name == plan.name) {
-            return Err(CodecError::DuplicateName {
-                origin: plan.origin,
+            }
+        } else if let Some(first) = self.messages.iter().find(|m| m.name == plan.name) {
+            CodecError::DuplicateName {
+                origin: plan.origin.clone(),
                 first_origin: first.origin.clone(),
-                name: plan.name,
+                name: plan.name.clone(),
                 id: plan.id,
                 first_id: first.id,
-            });
-        }
-        self.messages.push(plan);
-        Ok(())
+            }
+        } else {
+            self.messages.push(plan);
+            return;
+        };
+        self.left_out.push(LeftOut {
+            name: plan.name.clone(),
+            frame: Some((plan.id, plan.extended)),
+            origin: plan.origin.clone(),
+            kind: LeftOutKind::Duplicate,
+            reason: conflict.to_string(),
+        });
+    }
+
+    /// The messages that could not be compiled, or clashed with an earlier
+    /// definition, in file order.
+    pub fn left_out(&self) -> &[LeftOut] {
+        &self.left_out
+    }
+
+    /// What was left out, one line per kind: the count and the first few
+    /// names. Empty when nothing was.
+    pub fn left_out_summary(&self) -> Vec<String> {
+        const SHOWN: usize = 4;
+        let mut kinds: Vec<LeftOutKind> = self.left_out.iter().map(|l| l.kind).collect();
+        kinds.sort();
+        kinds.dedup();
+        kinds
+            .into_iter()
+            .map(|kind| {
+                let names: Vec<&str> =
+                    self.left_out.iter().filter(|l| l.kind == kind).map(|l| l.name.as_str()).collect();
+                let mut shown = names.iter().take(SHOWN).copied().collect::<Vec<_>>().join(", ");
+                if names.len() > SHOWN {
+                    shown.push_str(&format!(" and {} more", names.len() - SHOWN));
+                }
+                format!(
+                    "left out {} DBC message{} with {}: {shown}",
+                    names.len(),
+                    if names.len() == 1 { "" } else { "s" },
+                    kind.describe()
+                )
+            })
+            .collect()
+    }
+
+    /// Why a message that a channel names cannot be used: it, or another
+    /// definition of its frame, was left out.
+    pub fn left_out_conflict(&self, name: &str, frame: Option<(u32, bool)>) -> Option<&LeftOut> {
+        self.left_out.iter().find(|l| l.name == name || (frame.is_some() && l.frame == frame))
     }
 
     /// All messages, in file order.
@@ -838,6 +1140,28 @@ impl Database {
 /// Two definitions of one frame are the same if everything but the origin is.
 fn same_definition(a: &MessagePlan, b: &MessagePlan) -> bool {
     MessagePlan { origin: String::new(), ..a.clone() } == MessagePlan { origin: String::new(), ..b.clone() }
+}
+
+/// The IDs of the `BO_` lines as written, by message name. can-dbc keeps
+/// only the low 16 bits of a standard ID, so the codec reads the number
+/// from the line itself to tell an oversized standard ID from a real one.
+fn raw_message_ids(text: &str) -> std::collections::HashMap<&str, Vec<u64>> {
+    let mut ids: std::collections::HashMap<&str, Vec<u64>> = std::collections::HashMap::new();
+    for line in text.lines() {
+        let Some(rest) = line.trim_start().strip_prefix("BO_") else { continue };
+        if !rest.starts_with([' ', '\t']) {
+            continue;
+        }
+        let rest = rest.trim_start();
+        let digits = rest.find(|c: char| !c.is_ascii_digit()).unwrap_or(rest.len());
+        let Ok(id) = rest[..digits].parse::<u64>() else { continue };
+        let name = rest[digits..].trim_start();
+        let name = &name[..name.find(|c: char| c == ':' || c.is_whitespace()).unwrap_or(name.len())];
+        if !name.is_empty() {
+            ids.entry(name).or_default().push(id);
+        }
+    }
+    ids
 }
 
 /// One line for a can-dbc error, with the line and column of a syntax error.
@@ -885,6 +1209,12 @@ fn shorten(text: &str, max: usize) -> String {
 /// The check value of b"123456789" is 0x4B.
 pub fn crc8_j1850(bytes: &[u8]) -> u8 {
     let crc = bytes.iter().fold(0xFFu8, |crc, &b| CRC8_J1850_TABLE[usize::from(crc ^ b)]);
+    crc ^ 0xFF
+}
+
+/// CRC-8 SAE J1850 of `a` followed by `b`, without joining them.
+pub fn crc8_j1850_parts(a: &[u8], b: &[u8]) -> u8 {
+    let crc = a.iter().chain(b).fold(0xFFu8, |crc, &x| CRC8_J1850_TABLE[usize::from(crc ^ x)]);
     crc ^ 0xFF
 }
 
@@ -1156,6 +1486,13 @@ mod tests {
         assert_eq!(frame, [0xF8, 0, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF, 0xFF]);
     }
 
+    /// The reason a one-message DBC's message was left out.
+    fn left_out_reason(text: &str, origin: &str) -> String {
+        let db = Database::from_str(text, origin).expect("DBC text");
+        assert!(db.messages().is_empty(), "the message should have been left out");
+        db.left_out()[0].reason.clone()
+    }
+
     #[test]
     fn float_signals_use_ieee_bits() {
         let mut text = dbc_with(8, &["F : 0|32@1- (1,0) [0|0] \"\"", "D : 32|32@1+ (2,1) [0|0] \"\""]);
@@ -1168,29 +1505,153 @@ mod tests {
         assert_eq!(data[..4], 1.5f32.to_le_bytes());
         assert_eq!(s.decode(&data), 1.5);
         text.push_str("SIG_VALTYPE_ 2566852653 D : 2;\n");
-        let err = Database::from_str(&text, "f.dbc").expect_err("32-bit double");
         assert_eq!(
-            err.to_string(),
+            left_out_reason(&text, "f.dbc"),
             "f.dbc: message Test: signal D: a float64 signal must be 64 bits long, not 32"
         );
     }
 
     #[test]
-    fn layout_errors_name_the_file_message_and_signal() {
+    fn layout_errors_leave_the_message_out_naming_the_file_message_and_signal() {
         let text = dbc_with(8, &["A : 60|8@1+ (1,0) [0|0] \"\""]);
-        let err = Database::from_str(&text, "x.dbc").expect_err("does not fit");
         assert_eq!(
-            err.to_string(),
+            left_out_reason(&text, "x.dbc"),
             "x.dbc: message Test: signal A: bits 60..=67 (start bit 60) do not fit in a 8-byte frame"
         );
         let text = dbc_with(8, &["A : 0|8@1+ (1,0) [0|0] \"\"", "B : 7|4@1+ (1,0) [0|0] \"\""]);
-        let err = Database::from_str(&text, "x.dbc").expect_err("overlap");
-        assert_eq!(err.to_string(), "x.dbc: message Test: signal B: shares bits with signal A");
-        let text = dbc_with(8, &["A : 0|8@1+ (0,0) [0|0] \"\""]);
-        let err = Database::from_str(&text, "x.dbc").expect_err("zero factor");
         assert_eq!(
-            err.to_string(),
+            left_out_reason(&text, "x.dbc"),
+            "x.dbc: message Test: signal B: shares bits with signal A"
+        );
+        let text = dbc_with(8, &["A : 0|8@1+ (0,0) [0|0] \"\""]);
+        assert_eq!(
+            left_out_reason(&text, "x.dbc"),
             "x.dbc: message Test: signal A: factor 0 is not a finite, non-zero number"
+        );
+    }
+
+    #[test]
+    fn unusable_messages_are_left_out_and_the_rest_kept() {
+        // A J1939 multi-packet group of 1785 bytes, an overlap and a bad
+        // layout among good messages: the good ones compile, the others
+        // are counted by kind with their names.
+        let text = "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: ECU\n\n\
+            BO_ 2566852653 Good: 8 ECU\n SG_ A : 0|8@1+ (1,0) [0|0] \"\" Vector__XXX\n\n\
+            BO_ 2565799678 BigTP: 1785 ECU\n SG_ B : 0|8@1+ (1,0) [0|0] \"\" Vector__XXX\n\n\
+            BO_ 2566852654 Overlap: 8 ECU\n SG_ C : 0|8@1+ (1,0) [0|0] \"\" Vector__XXX\n SG_ D : 4|8@1+ (1,0) [0|0] \"\" Vector__XXX\n\n\
+            BO_ 2566852655 Outside: 2 ECU\n SG_ E : 8|16@1+ (1,0) [0|0] \"\" Vector__XXX\n\n\
+            BO_ 2566852656 AlsoBig: 100 ECU\n SG_ F : 0|8@1+ (1,0) [0|0] \"\" Vector__XXX\n\n";
+        let db = Database::from_str(text, "j.dbc").expect("DBC");
+        assert_eq!(db.messages().iter().map(|m| m.name.as_str()).collect::<Vec<_>>(), ["Good"]);
+        let kinds: Vec<_> = db.left_out().iter().map(|l| (l.name.as_str(), l.kind)).collect();
+        assert_eq!(
+            kinds,
+            [
+                ("BigTP", LeftOutKind::TooLong),
+                ("Overlap", LeftOutKind::Overlap),
+                ("Outside", LeftOutKind::OutsideFrame),
+                ("AlsoBig", LeftOutKind::TooLong)
+            ]
+        );
+        assert_eq!(
+            db.left_out_summary(),
+            [
+                "left out 2 DBC messages with longer than 64 bytes: BigTP, AlsoBig",
+                "left out 1 DBC message with overlapping signals: Overlap",
+                "left out 1 DBC message with signals outside the frame: Outside",
+            ]
+        );
+        assert_eq!(db.left_out()[1].frame, Some((0x18FF_102E, true)));
+    }
+
+    #[test]
+    fn standard_id_over_11_bits_is_read_from_the_bo_line_and_left_out() {
+        // 0x10000400 without bit 31: can-dbc keeps 0x400, which must never
+        // be matched; 0x900 is refused by name too; 0x400 itself is fine.
+        let text = "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: ECU\n\n\
+            BO_ 268436480 Wide: 8 ECU\n SG_ A : 0|8@1+ (1,0) [0|0] \"\" Vector__XXX\n\n\
+            BO_ 2304 Over: 8 ECU\n SG_ B : 0|8@1+ (1,0) [0|0] \"\" Vector__XXX\n\n\
+            BO_ 1025 Fine: 8 ECU\n SG_ C : 0|8@1+ (1,0) [0|0] \"\" Vector__XXX\n\n";
+        let db = Database::from_str(text, "s.dbc").expect("DBC");
+        assert!(db.message_by_frame(0x400, false).is_none());
+        assert_eq!(db.message("Fine").map(|m| (m.id, m.extended)), Some((0x401, false)));
+        let reasons: Vec<&str> = db.left_out().iter().map(|l| l.reason.as_str()).collect();
+        assert_eq!(
+            reasons,
+            [
+                "s.dbc: message Wide: standard ID 0x10000400 does not fit in 11 bits (a 29-bit ID is written with bit 31 set)",
+                "s.dbc: message Over: standard ID 0x900 does not fit in 11 bits (a 29-bit ID is written with bit 31 set)",
+            ]
+        );
+        assert!(db.left_out().iter().all(|l| l.kind == LeftOutKind::StandardId && l.frame.is_none()));
+    }
+
+    /// A message with multiplexor `Mux` (bits 0..8) and `P0`/`P1` sharing
+    /// bits 8..24 under mux values 0 and 1.
+    fn simple_mux() -> MessagePlan {
+        let text = dbc_with(
+            8,
+            &[
+                "Mux M : 0|8@1+ (1,0) [0|0] \"\"",
+                "P0 m0 : 8|16@1+ (0.05,0) [0|3212.75] \"kPa\"",
+                "P1 m1 : 8|16@1+ (1,0) [0|0] \"\"",
+                "Plain : 24|8@1+ (1,0) [0|0] \"\"",
+            ],
+        );
+        let db = Database::from_str(&text, "m.dbc").expect("valid DBC");
+        assert!(db.left_out().is_empty(), "{:?}", db.left_out());
+        db.messages()[0].clone()
+    }
+
+    #[test]
+    fn simple_multiplexed_signal_is_selected_by_its_multiplexor_value() {
+        let m = simple_mux();
+        let p0 = m.signal("P0").expect("P0");
+        let p1 = m.signal("P1").expect("P1");
+        let plain = m.signal("Plain").expect("Plain");
+        let frame0 = [0, 0x10, 0x27, 0, 0, 0, 0, 0];
+        let frame1 = [1, 0x10, 0x27, 0, 0, 0, 0, 0];
+        assert!(p0.is_selected(&frame0) && !p0.is_selected(&frame1));
+        assert!(p1.is_selected(&frame1) && !p1.is_selected(&frame0));
+        assert!(plain.is_selected(&frame0) && plain.is_selected(&frame1));
+        assert_eq!(p0.describe_condition(), "when Mux in 0");
+        assert_eq!(plain.describe_condition(), "in every frame");
+    }
+
+    #[test]
+    fn extended_multiplexing_with_ranges_and_two_levels() {
+        // Outer (bits 0..4) selects Inner (m1M) for 1..=2 and 5; Inner
+        // (bits 4..8) selects S (m3) for 3..=4.
+        let mut text = dbc_with(
+            8,
+            &[
+                "Outer M : 0|4@1+ (1,0) [0|0] \"\"",
+                "Inner m1M : 4|4@1+ (1,0) [0|0] \"\"",
+                "S m3 : 8|16@1+ (1,0) [0|0] \"\"",
+                "T m0 : 8|16@1+ (1,0) [0|0] \"\"",
+            ],
+        );
+        text.push_str("SG_MUL_VAL_ 2566852653 Inner Outer 1-2, 5-5;\n");
+        text.push_str("SG_MUL_VAL_ 2566852653 S Inner 3-4;\n");
+        text.push_str("SG_MUL_VAL_ 2566852653 T Outer 0-0;\n");
+        let db = Database::from_str(&text, "x.dbc").expect("valid DBC");
+        assert!(db.left_out().is_empty(), "{:?}", db.left_out());
+        let m = &db.messages()[0];
+        let s = m.signal("S").expect("S");
+        assert_eq!(s.describe_condition(), "when Inner in 3..=4 and Outer in 1..=2,5");
+        let frame = |outer: u8, inner: u8| [outer | inner << 4, 0, 0, 0, 0, 0, 0, 0];
+        assert!(s.is_selected(&frame(1, 3)) && s.is_selected(&frame(2, 4)) && s.is_selected(&frame(5, 3)));
+        assert!(!s.is_selected(&frame(0, 3)) && !s.is_selected(&frame(3, 3)) && !s.is_selected(&frame(1, 5)));
+        let t = m.signal("T").expect("T");
+        assert!(t.is_selected(&frame(0, 3)) && !t.is_selected(&frame(1, 3)));
+    }
+
+    #[test]
+    fn multiplexed_signal_without_a_multiplexor_leaves_its_message_out() {
+        let text = dbc_with(8, &["P0 m0 : 8|16@1+ (1,0) [0|0] \"\""]);
+        assert_eq!(
+            left_out_reason(&text, "n.dbc"),
+            "n.dbc: message Test: signal P0: is multiplexed (m0) but the message has no single multiplexor (M) to select it"
         );
     }
 
@@ -1208,24 +1669,27 @@ mod tests {
     }
 
     #[test]
-    fn merging_accepts_repeats_and_rejects_conflicting_ids_and_names() {
+    fn merging_accepts_repeats_and_leaves_out_conflicting_ids_and_names() {
         let a = Database::from_str(&dbc_with(8, &["A : 0|8@1+ (1,0) [0|0] \"\""]), "a.dbc").expect("valid");
         let same =
             Database::from_str(&dbc_with(8, &["A : 0|8@1+ (1,0) [0|0] \"\""]), "b.dbc").expect("valid");
         let other =
             Database::from_str(&dbc_with(8, &["A : 0|16@1+ (1,0) [0|0] \"\""]), "c.dbc").expect("valid");
         let mut db = a.clone();
-        db.merge(same).expect("same definition");
+        db.merge(same);
         assert_eq!(db.messages().len(), 1);
-        let err = db.merge(other).expect_err("conflict");
+        assert!(db.left_out().is_empty());
+        db.merge(other);
+        assert_eq!(db.messages().len(), 1);
         assert_eq!(
-            err.to_string(),
+            db.left_out()[0].reason,
             "c.dbc: message Test (ID 0x18FF102D) is also defined, differently, in a.dbc"
         );
+        assert!(db.left_out_conflict("Test", Some((0x18FF_102D, true))).is_some());
         let renamed = dbc_with(8, &["A : 0|8@1+ (1,0) [0|0] \"\""]).replace("2566852653", "2566852654");
-        let err =
-            a.clone().merge(Database::from_str(&renamed, "d.dbc").expect("valid")).expect_err("name clash");
-        assert!(err.to_string().starts_with("d.dbc: message name Test"), "{err}");
+        let mut db = a.clone();
+        db.merge(Database::from_str(&renamed, "d.dbc").expect("valid"));
+        assert!(db.left_out()[0].reason.starts_with("d.dbc: message name Test"), "{:?}", db.left_out());
     }
 
     #[test]

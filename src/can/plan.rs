@@ -92,6 +92,15 @@ pub struct HealthSignals {
     pub rejected_frames: SignalPlan,
 }
 
+/// The input message's own integrity checks (README "Input integrity").
+#[derive(Clone, Debug, Default)]
+pub struct InputIntegrity {
+    /// The rolling counter, with the largest step accepted.
+    pub counter: Option<(SignalPlan, u64)>,
+    /// The byte holding the CRC-8 SAE J1850 of every other byte.
+    pub checksum: Option<(SignalPlan, usize)>,
+}
+
 /// One channel, compiled.
 #[derive(Clone, Debug)]
 pub struct ChannelPlan {
@@ -100,6 +109,10 @@ pub struct ChannelPlan {
     pub input_len: usize,
     pub route: InputRoute,
     pub input: SignalPlan,
+    pub integrity: InputIntegrity,
+    /// The input message's frame with unused bits set (J1939), for
+    /// [`ChannelPlan::input_frame`].
+    pub input_template: Vec<u8>,
     pub valid_min_kpa: f64,
     pub valid_max_kpa: f64,
     pub stale_after_ticks: u64,
@@ -113,6 +126,31 @@ pub struct ChannelPlan {
     pub health: Option<(OutputMessage, HealthSignals)>,
 }
 
+impl ChannelPlan {
+    /// Writes into `data` the input frame a healthy EPB module would send
+    /// with `p_kpa` and rolling counter `counter`: the multiplexors set to
+    /// select the input signal, the counter, and the checksum last.
+    /// Returns the frame's length. Allocation-free (the latency load and
+    /// the tests use it).
+    pub fn input_frame(&self, p_kpa: f64, counter: u64, data: &mut [u8]) -> usize {
+        let n = self.input_len.min(data.len());
+        data[..n].copy_from_slice(&self.input_template[..n]);
+        for level in self.input.mux_condition() {
+            level.multiplexor.encode_raw(level.ranges.first().map_or(0, |r| r.0), &mut data[..n]);
+        }
+        self.input.encode(p_kpa, &mut data[..n]);
+        if let Some((sig, _)) = &self.integrity.counter {
+            sig.encode_raw(counter, &mut data[..n]);
+        }
+        if let Some((_, byte)) = self.integrity.checksum
+            && byte < n
+        {
+            data[byte] = crate::can::codec::crc8_j1850_parts(&data[..byte], &data[byte + 1..n]);
+        }
+        n
+    }
+}
+
 /// The whole plan: every channel, the loop period and the merged DBC.
 #[derive(Clone, Debug)]
 pub struct Plan {
@@ -121,6 +159,9 @@ pub struct Plan {
     pub database: Database,
     pub dbc_names: Vec<String>,
     pub config_origin: String,
+    /// What was left out of the DBC files, one line per kind; the commands
+    /// print these as warnings.
+    pub warnings: Vec<String>,
 }
 
 fn invalid(cfg: &Config, reason: String) -> ConfigError {
@@ -145,6 +186,65 @@ fn role(
     )
 }
 
+/// The counter and checksum of a channel's input message, checked against
+/// the DBC: plain (never multiplexed out), unsigned, and for the checksum
+/// one whole byte of the frame.
+fn input_integrity(
+    cfg: &Config,
+    at: &str,
+    s: &crate::config::ChannelSection,
+    msg: &MessagePlan,
+) -> Result<InputIntegrity, ConfigError> {
+    let signal = |key: &str, name: &str| -> Result<SignalPlan, ConfigError> {
+        let sig = msg.signal(name).ok_or_else(|| {
+            invalid(cfg, format!("{at}: {key} = \"{name}\" is not a signal of {}", msg.name))
+        })?;
+        if !sig.mux_condition().is_empty() || sig.kind() != crate::can::codec::ValueKind::Unsigned {
+            return Err(invalid(
+                cfg,
+                format!("{at}: {key} = \"{name}\" must be an unsigned signal in every frame of {}", msg.name),
+            ));
+        }
+        Ok(sig.clone())
+    };
+    let mut integrity = InputIntegrity::default();
+    if let Some(name) = &s.input_counter_signal {
+        let sig = signal("input_counter_signal", name)?;
+        // A step of half the counter's range or more cannot be told from a
+        // step back.
+        let most = (1u64 << sig.length().min(63)) / 2 - 1;
+        let step = u64::from(s.max_counter_step);
+        if sig.length() > 32 || step > most {
+            return Err(invalid(
+                cfg,
+                format!(
+                    "{at}: max_counter_step = {step} is too large for the {}-bit counter {name} (at most {most})",
+                    sig.length()
+                ),
+            ));
+        }
+        integrity.counter = Some((sig, step));
+    }
+    let checksum = s.input_checksum.unwrap_or(crate::config::ChecksumKind::Crc8SaeJ1850);
+    if let (Some(name), crate::config::ChecksumKind::Crc8SaeJ1850) = (&s.input_checksum_signal, checksum) {
+        let sig = signal("input_checksum_signal", name)?;
+        let byte = sig.first_byte_if_whole();
+        match byte {
+            Some(b) if b < msg.len => integrity.checksum = Some((sig, b)),
+            _ => {
+                return Err(invalid(
+                    cfg,
+                    format!(
+                        "{at}: input_checksum_signal = \"{name}\" must be one whole byte of {} (CRC-8)",
+                        msg.name
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(integrity)
+}
+
 impl Plan {
     /// Loads the DBC files of `cfg` and compiles every channel.
     pub fn compile(cfg: &Config) -> Result<Plan, ConfigError> {
@@ -162,7 +262,7 @@ impl Plan {
                 },
                 _ => ConfigError::Named(e.to_string()),
             })?;
-            database.merge(db).map_err(|e| ConfigError::Named(e.to_string()))?;
+            database.merge(db);
             dbc_names.push(source.name());
         }
         let period_us = cfg.rt.period_us;
@@ -171,8 +271,18 @@ impl Plan {
         for (i, ch) in cfg.channels.iter().enumerate() {
             let s = &ch.section;
             let at = format!("channels[{i}] ({})", s.name);
+            // A message a channel uses is held to every rule: it must have
+            // compiled, and no other definition of its name or frame may
+            // have been left out (which one would the bus mean?).
             let message = |key: &str, name: &str| {
-                database.message(name).ok_or_else(|| {
+                let msg = database.message(name);
+                if let Some(left) = database.left_out_conflict(name, msg.map(|m| (m.id, m.extended))) {
+                    return Err(invalid(
+                        cfg,
+                        format!("{at}: {key} = \"{name}\" cannot be used: {}", left.reason),
+                    ));
+                }
+                msg.ok_or_else(|| {
                     invalid(
                         cfg,
                         format!("{at}: {key} = \"{name}\" is not a message of {}", dbc_names.join(", ")),
@@ -189,6 +299,7 @@ impl Plan {
                     ),
                 )
             })?;
+            let integrity = input_integrity(cfg, &at, s, input_msg)?;
             if s.input_match == InputMatch::Pgn && !input_msg.extended {
                 return Err(invalid(
                     cfg,
@@ -312,6 +423,12 @@ impl Plan {
                 input_len: input_msg.len,
                 route,
                 input,
+                integrity,
+                input_template: {
+                    let mut t = vec![0u8; input_msg.len];
+                    input_msg.init_frame(&mut t);
+                    t
+                },
                 valid_min_kpa: s.valid_min_kpa,
                 valid_max_kpa: s.valid_max_kpa,
                 stale_after_ticks: ticks(s.stale_after_ms),
@@ -323,7 +440,8 @@ impl Plan {
                 health,
             });
         }
-        Ok(Plan { period_us, channels, database, dbc_names, config_origin: cfg.origin.clone() })
+        let warnings = database.left_out_summary();
+        Ok(Plan { period_us, channels, database, dbc_names, config_origin: cfg.origin.clone(), warnings })
     }
 
     /// The channels whose input this frame is, in channel order.
@@ -351,6 +469,9 @@ impl Plan {
         let _ = writeln!(o, "configuration: {}", self.config_origin);
         let _ = writeln!(o, "dbc:           {}", self.dbc_names.join(", "));
         let _ = writeln!(o, "loop period:   {} us", self.period_us);
+        for w in &self.warnings {
+            let _ = writeln!(o, "warning:       {w}");
+        }
         let sig = |s: &SignalPlan| {
             format!(
                 "{} (bits {}|{} {}{}, factor {}, offset {}, range [{}, {}] {})",
@@ -378,6 +499,32 @@ impl Plan {
                 c.route.source_address.map_or(String::new(), |sa| format!(" from SA 0x{sa:02X}")),
             );
             let _ = writeln!(o, "          {}", sig(&c.input));
+            let _ = writeln!(o, "          {} {}", c.input.kind_name(), c.input.describe_condition());
+            match &c.integrity.counter {
+                Some((s, step)) => {
+                    let _ = writeln!(
+                        o,
+                        "          counter {} ({} bits), steps 1..={step} accepted",
+                        s.name(),
+                        s.length()
+                    );
+                }
+                None => {
+                    let _ = writeln!(o, "          counter not checked");
+                }
+            }
+            match &c.integrity.checksum {
+                Some((s, byte)) => {
+                    let _ = writeln!(
+                        o,
+                        "          checksum {} (byte {byte}), CRC-8 SAE J1850 over the other bytes",
+                        s.name()
+                    );
+                }
+                None => {
+                    let _ = writeln!(o, "          checksum not checked");
+                }
+            }
             let _ = writeln!(
                 o,
                 "          valid [{}, {}] kPa; stale after {} ticks, lost after {} ticks",

@@ -31,8 +31,27 @@ pub enum Status {
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Reject {
     WrongLength,
+    /// The checksum byte does not match the other bytes.
+    Checksum,
+    /// The rolling counter repeated, stepped back or jumped (or the channel
+    /// is re-synchronising after such a frame): the step from the
+    /// reference frame.
+    Counter {
+        step: u64,
+    },
     Decode(DecodeFault),
     OutsideValidRange,
+}
+
+/// What became of an input frame that was not rejected.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Offered {
+    /// Its value is now the channel's input.
+    Used,
+    /// A frame of the input message whose multiplexor does not select the
+    /// input signal: it carries other signals, so it is neither input nor
+    /// a reject.
+    NotSelected,
 }
 
 /// A frame to send.
@@ -69,6 +88,12 @@ struct ChannelState {
     newest_invalid: bool,
     newest_tick: Option<u64>,
     rejected: u64,
+    /// The input counter of the last frame that passed its counter check,
+    /// and whether the channel is re-synchronising to it.
+    counter_ref: Option<u64>,
+    resyncing: bool,
+    /// Input frames the counter says were lost on the way.
+    lost_inputs: u64,
     pressure_counter: u8,
     mechanics_counter: u8,
     health_counter: u8,
@@ -89,6 +114,9 @@ impl ChannelState {
             newest_invalid: false,
             newest_tick: None,
             rejected: 0,
+            counter_ref: None,
+            resyncing: false,
+            lost_inputs: 0,
             pressure_counter: 0,
             mechanics_counter: 0,
             health_counter: 0,
@@ -129,24 +157,30 @@ impl Engine {
         self.tick
     }
 
-    /// Offers an input frame of channel `ch` at the current tick.
-    pub fn offer(&mut self, ch: usize, data: &[u8]) -> Result<(), Reject> {
+    /// Offers an input frame of channel `ch` at the current tick. In this
+    /// order: its length; its checksum; its counter; whether its
+    /// multiplexor selects the input signal; the value (J1939 indicators,
+    /// DBC range, valid range). A rejected frame counts in
+    /// EPBE_RejectedFrames, makes the status InputInvalid and is never used.
+    pub fn offer(&mut self, ch: usize, data: &[u8]) -> Result<Offered, Reject> {
         let (Some(plan), Some(c)) = (self.plan.channels.get(ch), self.channels.get_mut(ch)) else {
             return Err(Reject::WrongLength);
         };
         let tick = self.tick;
-        c.newest_tick = Some(tick);
-        let value = if data.len() != plan.input_len {
-            Err(Reject::WrongLength)
-        } else {
+        let value = check_integrity(plan, c, data).and_then(|()| {
+            if !plan.input.is_selected(data) {
+                return Ok(None);
+            }
             match plan.input.decode_checked(data) {
                 Err(f) => Err(Reject::Decode(f)),
                 Ok(v) if v < plan.valid_min_kpa || v > plan.valid_max_kpa => Err(Reject::OutsideValidRange),
-                Ok(v) => Ok(v),
+                Ok(v) => Ok(Some(v)),
             }
-        };
+        });
         match value {
-            Ok(p) => {
+            Ok(None) => Ok(Offered::NotSelected),
+            Ok(Some(p)) => {
+                c.newest_tick = Some(tick);
                 let lost = c.last_valid_tick.is_none_or(|t| tick - t > plan.lost_after_ticks);
                 if lost || c.state.is_none() {
                     // First input, or back after InputLost: start again at rest
@@ -159,14 +193,25 @@ impl Engine {
                 c.input_kpa = p;
                 c.last_valid_tick = Some(tick);
                 c.newest_invalid = false;
-                Ok(())
+                Ok(Offered::Used)
             }
             Err(r) => {
+                c.newest_tick = Some(tick);
                 c.rejected = c.rejected.saturating_add(1);
                 c.newest_invalid = true;
                 Err(r)
             }
         }
+    }
+
+    /// Input frames of channel `ch` that its counter says were lost.
+    pub fn lost_inputs(&self, ch: usize) -> u64 {
+        self.channels.get(ch).map_or(0, |c| c.lost_inputs)
+    }
+
+    /// Input frames of channel `ch` rejected since start.
+    pub fn rejected(&self, ch: usize) -> u64 {
+        self.channels.get(ch).map_or(0, |c| c.rejected)
     }
 
     /// The loop missed deadlines: the next frames say Overrun.
@@ -258,6 +303,50 @@ impl Engine {
         }
         self.tick += 1;
     }
+}
+
+/// The frame's length, checksum and counter (README "Input integrity").
+///
+/// The checksum is checked first and a frame that fails it leaves the
+/// counter reference alone: its counter cannot be trusted either. The
+/// counter is compared, modulo 2^length, with the last frame that passed
+/// the counter check: a step of 1..=max is accepted (step − 1 frames were
+/// lost); a repeat, a step back or a larger jump is rejected and starts a
+/// re-synchronisation, in which that frame becomes the reference, every
+/// later frame that does not step by exactly 1 replaces it (rejected too),
+/// and the first that does is accepted.
+fn check_integrity(plan: &ChannelPlan, c: &mut ChannelState, data: &[u8]) -> Result<(), Reject> {
+    if data.len() != plan.input_len {
+        return Err(Reject::WrongLength);
+    }
+    if let Some((_, byte)) = &plan.integrity.checksum {
+        let crc = crc8_j1850_skipping(data, *byte);
+        if data[*byte] != crc {
+            return Err(Reject::Checksum);
+        }
+    }
+    if let Some((sig, max_step)) = &plan.integrity.counter {
+        let value = sig.extract_raw(data);
+        let modulus = 1u64 << sig.length();
+        let Some(reference) = c.counter_ref.replace(value) else {
+            return Ok(()); // the first frame: nothing to compare with
+        };
+        let step = (value + modulus - reference) % modulus;
+        let ok = if c.resyncing { step == 1 } else { (1..=*max_step).contains(&step) };
+        if !ok {
+            c.resyncing = true;
+            return Err(Reject::Counter { step });
+        }
+        c.resyncing = false;
+        c.lost_inputs = c.lost_inputs.saturating_add(step - 1);
+    }
+    Ok(())
+}
+
+/// CRC-8 SAE J1850 over every byte of `data` but `skip`, in order.
+fn crc8_j1850_skipping(data: &[u8], skip: usize) -> u8 {
+    let (before, after) = data.split_at(skip.min(data.len()));
+    crate::can::codec::crc8_j1850_parts(before, after.get(1..).unwrap_or(&[]))
 }
 
 fn frame(msg: &OutputMessage) -> OutFrame {

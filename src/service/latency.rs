@@ -21,7 +21,7 @@ use std::path::PathBuf;
 
 use hdrhistogram::Histogram;
 
-use crate::can::plan::{MAX_FRAME, Plan};
+use crate::can::plan::Plan;
 use crate::config::Config;
 use crate::error::CliError;
 use crate::rt::{LatencySnapshot, LoopShared, LoopThread, LoopTick, Scheduling, ThreadSetup};
@@ -139,8 +139,8 @@ pub fn measure(cfg: &Config, seconds: f64) -> Result<LatencyRun, CliError> {
 /// are counted, not sent. Nothing here allocates.
 pub struct SyntheticLoad {
     engine: Engine,
-    /// Per channel, the input frame at 850 kPa and at 50 kPa.
-    inputs: Vec<([u8; MAX_FRAME], [u8; MAX_FRAME], usize)>,
+    /// Channels fed with synthetic input.
+    inputs: usize,
     ticks_per_half_cycle: u64,
     ticks_per_input: u64,
     ticks_per_health: u64,
@@ -157,17 +157,7 @@ impl SyntheticLoad {
     /// `ticks` ticks.
     pub fn new(cfg: &Config, ticks: u64) -> Result<SyntheticLoad, CliError> {
         let plan = Plan::compile(cfg).map_err(config_error)?;
-        let inputs = plan
-            .channels
-            .iter()
-            .map(|c| {
-                let mut high = [0u8; MAX_FRAME];
-                let mut low = [0u8; MAX_FRAME];
-                c.input.encode(P_HIGH_KPA, &mut high[..c.input_len]);
-                c.input.encode(P_LOW_KPA, &mut low[..c.input_len]);
-                (high, low, c.input_len)
-            })
-            .collect();
+        let inputs = plan.channels.len();
         let period_us = u64::from(plan.period_us.max(1));
         Ok(SyntheticLoad {
             engine: Engine::new(plan),
@@ -182,7 +172,7 @@ impl SyntheticLoad {
     }
 
     pub fn channels(&self) -> usize {
-        self.inputs.len()
+        self.inputs
     }
 
     /// The EPB pressure at tick `index`: 850 kPa for 2 s, 50 kPa for 2 s, ….
@@ -198,10 +188,13 @@ impl SyntheticLoad {
     #[inline]
     pub fn tick(&mut self, tick: LoopTick) -> ControlFlow<()> {
         if tick.index.is_multiple_of(self.ticks_per_input) {
-            let high = self.high_at(tick.index);
-            for (ch, (hi, lo, len)) in self.inputs.iter().enumerate() {
-                let frame = if high { hi } else { lo };
-                let _ = self.engine.offer(ch, &frame[..*len]);
+            let p_kpa = self.p_epb_kpa(tick.index);
+            let counter = tick.index / self.ticks_per_input;
+            for ch in 0..self.inputs {
+                // A well-formed frame (counter, CRC), as a healthy EPB sends.
+                let mut frame = [0u8; crate::can::codec::MAX_PAYLOAD];
+                let len = self.engine.plan().channels[ch].input_frame(p_kpa, counter, &mut frame);
+                let _ = self.engine.offer(ch, &frame[..len]);
             }
         }
         self.max_latency_ns = self.max_latency_ns.max(tick.wake_latency_ns);
