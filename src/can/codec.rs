@@ -96,7 +96,7 @@ pub enum PlanError {
     StandardId(u64),
     #[error("is multiplexed (m{0}) but the message has no single multiplexor (M) to select it")]
     NoMultiplexor(u64),
-    #[error("SG_MUL_VAL_ names {0}, which is not a multiplexor of the message")]
+    #[error("SG_MUL_VAL_ names {0}, which is not an integer signal of the message")]
     UnknownMultiplexor(String),
     #[error("its multiplexors form a loop or a chain deeper than {MAX_MUX_DEPTH} levels")]
     MuxDepth,
@@ -154,7 +154,12 @@ pub enum Multiplex {
 /// One signal, compiled: everything the hot path needs is precomputed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SignalPlan {
+    /// The signal's name: its `SystemSignalLongSymbol` when the DBC gives
+    /// one (Vector's DBCs cut SG_ names to 32 characters and keep the full
+    /// name there, as CANdb++ and cantools show it), else the SG_ name.
     name: String,
+    /// The name on the SG_ line, which SG_MUL_VAL_ and VAL_ lines use.
+    dbc_name: String,
     unit: String,
     comment: Option<String>,
     start_bit: u16,
@@ -268,6 +273,7 @@ impl SignalPlan {
         };
         let mut plan = SignalPlan {
             name: sig.name.clone(),
+            dbc_name: sig.name.clone(),
             unit: sig.unit.clone(),
             comment: None,
             start_bit,
@@ -722,7 +728,7 @@ impl MessagePlan {
                     size: len,
                 }));
             }
-            if signals.iter().any(|s| s.name == sig.name) {
+            if signals.iter().any(|s| s.dbc_name == sig.name) {
                 return Err(signal_fail(PlanError::DuplicateSignal));
             }
             match dbc.extended_value_type_for_signal(msg.id, &sig.name) {
@@ -742,6 +748,13 @@ impl MessagePlan {
                 plan.choices = choices;
             }
             plan.comment = dbc.signal_comment(msg.id, &sig.name).map(str::to_owned);
+            if let Some(can_dbc::AttributeValue::String(long)) =
+                dbc.signal_attribute(msg.id, &sig.name, "SystemSignalLongSymbol")
+                && !long.is_empty()
+            {
+                // As written, trailing blanks too, as cantools names it.
+                plan.name = long.clone();
+            }
             signals.push(plan);
         }
         // Multiplexing conditions, once every signal is known; then the
@@ -790,9 +803,12 @@ impl MessagePlan {
         })
     }
 
-    /// The signal of this name.
+    /// The signal of this name (its long name, or the SG_ line's).
     pub fn signal(&self, name: &str) -> Option<&SignalPlan> {
-        self.signals.iter().find(|s| s.name == name)
+        self.signals
+            .iter()
+            .find(|s| s.name == name)
+            .or_else(|| self.signals.iter().find(|s| s.dbc_name == name))
     }
 
     /// The index of the signal of this name in [`MessagePlan::signals`].
@@ -835,16 +851,21 @@ fn mux_levels(
     if depth >= MAX_MUX_DEPTH {
         return Err(PlanError::MuxDepth);
     }
-    let is_switch = |s: &SignalPlan| {
-        matches!(s.multiplex, Multiplex::Multiplexor | Multiplex::MultiplexorMultiplexedBy(_))
-    };
     let mut direct: Vec<(usize, Vec<(u64, u64)>)> = Vec::new();
-    for entry in
-        dbc.extended_multiplex.iter().filter(|e| e.message_id == msg.id && e.signal_name == signals[i].name)
+    for entry in dbc
+        .extended_multiplex
+        .iter()
+        .filter(|e| e.message_id == msg.id && e.signal_name == signals[i].dbc_name)
     {
+        // The multiplexor SG_MUL_VAL_ names is taken at its word, even when
+        // its SG_ line lacks the `M` (opendbc's vw_pq.dbc writes `m`).
         let j = signals
             .iter()
-            .position(|s| s.name == entry.multiplexor_signal_name && is_switch(s))
+            .position(|s| {
+                s.dbc_name == entry.multiplexor_signal_name
+                    && s.kind != ValueKind::Float32
+                    && s.kind != ValueKind::Float64
+            })
             .ok_or_else(|| PlanError::UnknownMultiplexor(entry.multiplexor_signal_name.clone()))?;
         let mut ranges: Vec<(u64, u64)> = entry
             .mappings
@@ -904,6 +925,8 @@ pub fn j1939_pgn(id: u32) -> u32 {
 pub enum LeftOutKind {
     /// Longer than 64 bytes: a J1939 multi-packet parameter group.
     TooLong,
+    /// A signal longer than 64 bits (a J1939 text field, say).
+    LongSignal,
     /// A standard ID that does not fit 11 bits.
     StandardId,
     /// Two signals that share bits while both can be present.
@@ -921,6 +944,7 @@ impl LeftOutKind {
     fn describe(self) -> &'static str {
         match self {
             LeftOutKind::TooLong => "longer than 64 bytes",
+            LeftOutKind::LongSignal => "signals longer than 64 bits",
             LeftOutKind::StandardId => "a standard ID over 11 bits",
             LeftOutKind::Overlap => "overlapping signals",
             LeftOutKind::OutsideFrame => "signals outside the frame",
@@ -934,6 +958,7 @@ impl LeftOutKind {
             CodecError::InMessage { inner, .. } | CodecError::InFile { inner, .. } => LeftOutKind::of(inner),
             CodecError::Message { problem, .. } | CodecError::Signal { problem, .. } => match problem {
                 PlanError::Size(_) => LeftOutKind::TooLong,
+                PlanError::Length(_) => LeftOutKind::LongSignal,
                 PlanError::StandardId(_) => LeftOutKind::StandardId,
                 PlanError::Overlap(_) => LeftOutKind::Overlap,
                 PlanError::DoesNotFit { .. } | PlanError::StartBit(_) => LeftOutKind::OutsideFrame,

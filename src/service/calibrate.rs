@@ -115,7 +115,7 @@ fn spinner() -> Option<indicatif::ProgressBar> {
 
 pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
     let config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
-    let plan = Plan::compile(&config).map_err(super::config_error)?;
+    let plan = super::compile_plan(&config)?;
     if args.logs.is_empty() {
         return Err(CliError::usage("calibrate: give at least one LOG"));
     }
@@ -155,7 +155,7 @@ pub fn residuals(
     spec: &str,
 ) -> Result<(), CliError> {
     let config = Config::load(config).map_err(super::config_error)?;
-    let plan = Plan::compile(&config).map_err(super::config_error)?;
+    let plan = super::compile_plan(&config)?;
     let measured = Measured::lookup(&plan, spec)?;
     let data = load_manoeuvres(&plan, &measured, &[input.to_path_buf()])?;
     print!("{}", calibrate::residual_report(&plan.channels[0].params, &data));

@@ -35,10 +35,20 @@ pub fn progress_bar(len: u64, name: &str) -> Option<indicatif::ProgressBar> {
     Some(bar)
 }
 
+/// Compiles the CAN plan of a command-line tool and warns on standard
+/// error about what was left out of the DBC files (one line per kind).
+pub fn compile_plan(config: &crate::config::Config) -> Result<crate::can::plan::Plan, CliError> {
+    let plan = crate::can::plan::Plan::compile(config).map_err(config_error)?;
+    for w in &plan.warnings {
+        eprintln!("epb-estimator: warning: {w}");
+    }
+    Ok(plan)
+}
+
 /// `check-config`: loads the configuration and DBC and prints the plan.
 pub fn check_config(path: Option<&std::path::Path>) -> Result<(), CliError> {
     let config = crate::config::Config::load(path).map_err(config_error)?;
-    let plan = crate::can::plan::Plan::compile(&config).map_err(config_error)?;
+    let plan = compile_plan(&config)?;
     print!("{}", plan.describe());
     Ok(())
 }

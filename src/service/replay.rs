@@ -203,7 +203,7 @@ pub fn read_log(input: Option<&Path>) -> Result<(String, std::borrow::Cow<'stati
 
 pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
     let config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
-    let plan = Plan::compile(&config).map_err(super::config_error)?;
+    let plan = super::compile_plan(&config)?;
     let (name, log) = read_log(args.input.as_deref())?;
     let params0 = plan.channels[0].params.clone();
     let names: Vec<String> = plan.channels.iter().map(|c| c.name.clone()).collect();

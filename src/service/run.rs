@@ -113,6 +113,9 @@ const RECORD_RING: usize = 8192;
 pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
     let plan = Plan::compile(&config).map_err(super::config_error)?;
+    for w in &plan.warnings {
+        tracing::warn!("{w}");
+    }
     let interface = args.interface.clone().unwrap_or_else(|| config.can.interface.clone());
     let mut record = match &args.record {
         Some(p) => Some((
