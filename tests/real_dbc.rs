@@ -95,7 +95,7 @@ impl Rng {
 fn random_frame(m: &MessagePlan, rng: &mut Rng) -> Vec<u8> {
     let mut data: Vec<u8> = (0..m.len).map(|_| rng.next() as u8).collect();
     let muxed: Vec<_> = m.signals.iter().filter(|s| !s.mux_condition().is_empty()).collect();
-    if !muxed.is_empty() && rng.next() % 5 != 0 {
+    if !muxed.is_empty() && !rng.next().is_multiple_of(5) {
         let target = muxed[(rng.next() % muxed.len() as u64) as usize];
         // Outermost level first, so an inner multiplexor that shares bits
         // with nothing else is set last.
