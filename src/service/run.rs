@@ -102,6 +102,10 @@ struct Counters {
     tx_sent: AtomicU64,
     bus_errors: AtomicU64,
     rx_frames: AtomicU64,
+    /// Input frames rejected by the engine (length, checksum, counter,
+    /// value), and those its counter check says were lost on the bus.
+    inputs_rejected: AtomicU64,
+    inputs_lost: AtomicU64,
 }
 
 /// Initial and largest wait before reopening the interface.
@@ -186,7 +190,14 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                             break;
                         }
                         applied[ch] = s.seq;
-                        let _ = engine.offer(ch, &s.data[..usize::from(s.len)]);
+                        let lost_before = engine.lost_inputs(ch);
+                        if engine.offer(ch, &s.data[..usize::from(s.len)]).is_err() {
+                            loop_counters.inputs_rejected.fetch_add(1, Ordering::Relaxed);
+                        }
+                        let lost = engine.lost_inputs(ch) - lost_before;
+                        if lost > 0 {
+                            loop_counters.inputs_lost.fetch_add(lost, Ordering::Relaxed);
+                        }
                         if recording {
                             let t_us = ((i128::from(t_ns) + realtime_offset_ns).max(0) / 1000) as u64;
                             let r =
@@ -549,6 +560,16 @@ fn report_counters(c: &Counters) {
     let tx = c.tx_dropped.swap(0, Ordering::Relaxed);
     let bus = c.bus_errors.swap(0, Ordering::Relaxed);
     let rec = c.record_ring_full.swap(0, Ordering::Relaxed);
+    let rejected = c.inputs_rejected.swap(0, Ordering::Relaxed);
+    let lost = c.inputs_lost.swap(0, Ordering::Relaxed);
+    if rejected + lost > 0 {
+        tracing::warn!(
+            input_rejected = rejected,
+            input_lost = lost,
+            "input frames rejected (length, checksum, counter or value) or lost on the bus (counter gaps) \
+             in the last period"
+        );
+    }
     if ring + tx + bus + rec > 0 {
         tracing::warn!(
             output_ring_full = ring,
