@@ -133,6 +133,9 @@ pub struct ChannelSection {
     pub mechanics_message: String,
     #[serde(default = "default_health_message")]
     pub health_message: String,
+    /// EPBE_LinkHealth (dropped output and input frames). Unset: sent when
+    /// the DBC has `EPBE_LinkHealth`; `""` turns it off.
+    pub link_health_message: Option<String>,
     /// Rewrites the J1939 source address (low byte) of this channel's
     /// output IDs, so that several channels can share the DBC's messages.
     pub output_source_address: Option<u8>,
@@ -140,6 +143,7 @@ pub struct ChannelSection {
     pub pressure_period_ms: Option<u32>,
     pub mechanics_period_ms: Option<u32>,
     pub health_period_ms: Option<u32>,
+    pub link_health_period_ms: Option<u32>,
     #[serde(default = "default_stale")]
     pub stale_after_ms: u32,
     #[serde(default = "default_lost")]
@@ -334,6 +338,7 @@ impl Config {
                 ("pressure_period_ms", section.pressure_period_ms),
                 ("mechanics_period_ms", section.mechanics_period_ms),
                 ("health_period_ms", section.health_period_ms),
+                ("link_health_period_ms", section.link_health_period_ms),
             ] {
                 if p == Some(0) {
                     return Err(invalid(format!("{at}: {what} must be at least 1")));

@@ -277,10 +277,12 @@ fn expected(inputs: &[Input], model: &Model, end_tick: u64) -> Vec<Expected> {
             next += 1;
         }
         let age = last_valid.map(|t| k - t);
-        let status = if newest.is_some_and(|n| n.p_kpa.is_none() && k - n.tick <= STALE_AFTER_TICKS) {
-            STATUS_INVALID
-        } else if age.is_none_or(|a| a > LOST_AFTER_TICKS) {
+        // SPEC.md: InputLost > InputInvalid > Overrun > InputStale > Valid
+        // (a replay never overruns).
+        let status = if age.is_none_or(|a| a > LOST_AFTER_TICKS) {
             STATUS_LOST
+        } else if newest.is_some_and(|n| n.p_kpa.is_none() && k - n.tick <= STALE_AFTER_TICKS) {
+            STATUS_INVALID
         } else if age.is_some_and(|a| a > STALE_AFTER_TICKS) {
             STATUS_STALE
         } else {
@@ -322,7 +324,7 @@ impl ChannelReport {
 fn check_channel(
     label: &str,
     out: &[Decoded],
-    ids: [u32; 3],
+    ids: [u32; 4],
     inputs: &[Input],
     model: &Model,
     t0_us: u64,
@@ -334,7 +336,9 @@ fn check_channel(
     for (n, id) in ids.into_iter().enumerate() {
         let frames: Vec<&Decoded> = out.iter().filter(|d| d.id == id).collect();
         assert!(!frames.is_empty(), "{label}: no frames with ID 0x{id:08X}");
-        let (period, name) = [(10, "EPBE_Pressure"), (10, "EPBE_Mechanics"), (1000, "EPBE_Health")][n];
+        let (period, name) =
+            [(10, "EPBE_Pressure"), (10, "EPBE_Mechanics"), (1000, "EPBE_Health"), (1000, "EPBE_LinkHealth")]
+                [n];
         let mut previous: Option<(u64, i64)> = None;
         for f in &frames {
             let at = || format!("{label}: {name} at {} µs ({:02X?})", f.t_us, f.data);
@@ -352,7 +356,7 @@ fn check_channel(
             } else {
                 assert_eq!(e.status, STATUS_LOST, "{}: before the first input", at());
             }
-            if n < 2 {
+            if n != 2 {
                 let counter = f.raw("EPBE_Counter");
                 if let Some((_, c_prev)) = previous {
                     assert_eq!(counter, (c_prev + 1) % 16, "{}: counter", at());
@@ -419,6 +423,11 @@ fn check_channel(
                         }
                     }
                 }
+                (3, _) => {
+                    // A replay's virtual clock drops nothing.
+                    assert_eq!(f.raw("EPBE_DroppedFrames"), 0, "{}: dropped frames", at());
+                    assert_eq!(f.raw("EPBE_DroppedInputs"), 0, "{}: dropped inputs", at());
+                }
                 _ => {
                     report.health_frames += 1;
                     assert_eq!(f.raw("EPBE_RejectedFrames") as u64, e.rejected, "{}: rejected frames", at());
@@ -439,8 +448,8 @@ fn check_channel(
 }
 
 /// The output IDs of a channel whose J1939 source address is `sa`.
-fn output_ids(sa: u8) -> [u32; 3] {
-    [0x0CFF_3000 | u32::from(sa), 0x0CFF_3100 | u32::from(sa), 0x18FF_3200 | u32::from(sa)]
+fn output_ids(sa: u8) -> [u32; 4] {
+    [0x0CFF_3000, 0x0CFF_3100, 0x18FF_3200, 0x18FF_3300].map(|id| id | u32::from(sa))
 }
 
 /// How many 10 ms frames (on ticks 0, 10, 20, …) fall in `ticks`.

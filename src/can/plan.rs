@@ -61,9 +61,11 @@ pub struct OutputMessage {
     pub len: usize,
     pub period_ticks: u32,
     pub template: [u8; MAX_FRAME],
-    /// The 4-bit rolling counter, where the message has one.
+    /// The rolling counter, where the message has one: +1 per frame,
+    /// wrapping at 2^length.
     pub counter: Option<SignalPlan>,
-    /// The CRC-8 SAE J1850 sits in the last byte.
+    /// The CRC-8 SAE J1850 sits in the last byte (a whole byte, of either
+    /// byte order).
     pub has_checksum: bool,
 }
 
@@ -101,6 +103,13 @@ pub struct InputIntegrity {
     pub checksum: Option<(SignalPlan, usize)>,
 }
 
+/// EPBE_LinkHealth's signals.
+#[derive(Clone, Debug)]
+pub struct LinkHealthSignals {
+    pub dropped_frames: SignalPlan,
+    pub dropped_inputs: SignalPlan,
+}
+
 /// One channel, compiled.
 #[derive(Clone, Debug)]
 pub struct ChannelPlan {
@@ -124,6 +133,8 @@ pub struct ChannelPlan {
     /// Health carries the channel's EPBE_Health, unless it was configured
     /// to share another channel's (same ID): then only the first sends.
     pub health: Option<(OutputMessage, HealthSignals)>,
+    /// EPBE_LinkHealth, shared the same way; None when not configured.
+    pub link_health: Option<(OutputMessage, LinkHealthSignals)>,
 }
 
 impl ChannelPlan {
@@ -337,7 +348,11 @@ impl Plan {
                 let counter = role(cfg, msg, "EPBE_Counter", "_Counter", &at).ok();
                 let checksum = role(cfg, msg, "EPBE_Checksum", "_Checksum", &at).ok();
                 let has_checksum = match checksum {
-                    Some(c) if c.length() == 8 && c.start_bit() as usize == 8 * (msg.len - 1) => true,
+                    Some(c)
+                        if c.first_byte_if_whole() == Some(msg.len - 1) && c.mux_condition().is_empty() =>
+                    {
+                        true
+                    }
                     Some(c) => {
                         return Err(invalid(
                             cfg,
@@ -355,6 +370,26 @@ impl Plan {
                         ));
                     }
                     id = (id & !0xFF) | u32::from(sa);
+                }
+                // The transmitter builds exactly this ID; one it could not
+                // build is refused here, never sent as something else.
+                let limit = if msg.extended { 0x1FFF_FFFF } else { 0x7FF };
+                if id > limit {
+                    return Err(invalid(
+                        cfg,
+                        format!(
+                            "{at}: {key} {name}: ID 0x{id:X} does not fit in {} bits",
+                            if msg.extended { 29 } else { 11 }
+                        ),
+                    ));
+                }
+                if let Some(c) = &counter
+                    && (c.length() > 32 || !c.mux_condition().is_empty())
+                {
+                    return Err(invalid(
+                        cfg,
+                        format!("{at}: {name}.{}: a counter must be 1 to 32 bits, in every frame", c.name()),
+                    ));
                 }
                 Ok(OutputMessage {
                     name: msg.name.clone(),
@@ -401,6 +436,43 @@ impl Plan {
                     ))
                 })
                 .transpose()?;
+            let link_name = match &s.link_health_message {
+                Some(name) if name.is_empty() => None,
+                Some(name) => Some(name.as_str()),
+                None => database.message("EPBE_LinkHealth").map(|_| "EPBE_LinkHealth"),
+            };
+            let link_health = match link_name {
+                None => None,
+                Some(name) => {
+                    let l_msg = message("link_health_message", name)?;
+                    let out = output("link_health_message", name, s.link_health_period_ms)?;
+                    let shared =
+                        channels.iter().any(|c| c.link_health.as_ref().is_some_and(|h| h.0.id == out.id));
+                    if shared {
+                        None
+                    } else {
+                        Some((
+                            out,
+                            LinkHealthSignals {
+                                dropped_frames: role(
+                                    cfg,
+                                    l_msg,
+                                    "EPBE_DroppedFrames",
+                                    "_DroppedFrames",
+                                    &at,
+                                )?,
+                                dropped_inputs: role(
+                                    cfg,
+                                    l_msg,
+                                    "EPBE_DroppedInputs",
+                                    "_DroppedInputs",
+                                    &at,
+                                )?,
+                            },
+                        ))
+                    }
+                }
+            };
             for other in &channels {
                 for (a, b) in [(&pressure.0, &other.pressure.0), (&mechanics.0, &other.mechanics.0)] {
                     if a.id == b.id {
@@ -438,6 +510,7 @@ impl Plan {
                 pressure,
                 mechanics,
                 health,
+                link_health,
             });
         }
         let warnings = database.left_out_summary();
@@ -457,6 +530,9 @@ impl Plan {
             ids.push((c.pressure.0.id, c.pressure.0.extended));
             ids.push((c.mechanics.0.id, c.mechanics.0.extended));
             if let Some(h) = &c.health {
+                ids.push((h.0.id, h.0.extended));
+            }
+            if let Some(h) = &c.link_health {
                 ids.push((h.0.id, h.0.extended));
             }
         }
@@ -550,6 +626,9 @@ impl Plan {
             out(mm, &[&ms.stroke, &ms.clamp_force]);
             if let Some((hm, hs)) = &c.health {
                 out(hm, &[&hs.deadline_misses, &hs.max_latency, &hs.input_age, &hs.rejected_frames]);
+            }
+            if let Some((lm, ls)) = &c.link_health {
+                out(lm, &[&ls.dropped_frames, &ls.dropped_inputs]);
             }
             let _ = writeln!(o, "  model   ({} substeps per tick)", c.model.substeps());
             for (key, _) in crate::model::params::KEYS {

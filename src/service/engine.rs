@@ -54,13 +54,18 @@ pub enum Offered {
     NotSelected,
 }
 
-/// A frame to send.
+/// A frame to send, with the tick it was computed for: a transmitter
+/// that could not send it within `period_ticks` of that tick drops it
+/// rather than put a stale estimate on the bus with a fresh counter.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct OutFrame {
     pub id: u32,
     pub extended: bool,
     pub len: u8,
     pub data: [u8; MAX_FRAME],
+    pub tick: u64,
+    /// Its message's period, in ticks.
+    pub period_ticks: u32,
 }
 
 impl OutFrame {
@@ -69,13 +74,24 @@ impl OutFrame {
     }
 }
 
-/// What the loop knows of itself, for EPBE_Health and the Overrun status.
+/// What the loop knows of itself at this tick, for EPBE_Health,
+/// EPBE_LinkHealth and the Overrun status. `replay` passes the default: a
+/// virtual clock is never late and drops nothing.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct LoopHealth {
     /// Deadline misses since start.
     pub deadline_misses: u64,
-    /// Worst wake latency in the current health period (µs).
-    pub max_latency_us: u64,
+    /// Latency of the wake that runs this tick (ns). The engine keeps the
+    /// worst per channel over exactly the wakes since that channel's
+    /// previous EPBE_Health frame.
+    pub wake_latency_ns: u64,
+    /// This tick is one the loop is stepping through after a late wake:
+    /// an Overrun noted now is kept for the first frame after catching up.
+    pub catching_up: bool,
+    /// Output frames not sent since start (stale or no room), and input
+    /// frames received but lost before the loop could take them.
+    pub dropped_frames: u64,
+    pub dropped_inputs: u64,
 }
 
 /// The runtime state of one channel.
@@ -94,12 +110,14 @@ struct ChannelState {
     resyncing: bool,
     /// Input frames the counter says were lost on the way.
     lost_inputs: u64,
-    pressure_counter: u8,
-    mechanics_counter: u8,
-    health_counter: u8,
-    /// Deadlines were missed since the last frame of each message.
+    pressure_counter: u64,
+    mechanics_counter: u64,
+    health_counter: u64,
+    link_health_counter: u64,
+    /// Worst wake latency since this channel's previous EPBE_Health (ns).
+    max_latency_ns: u64,
+    /// The loop overran since the last current EPBE_Pressure frame.
     overrun_pressure: bool,
-    overrun_mechanics: bool,
     /// The tick that output cadences count from: the first input's, so a
     /// recorded run and its replay send on the same ticks.
     anchor: u64,
@@ -120,8 +138,9 @@ impl ChannelState {
             pressure_counter: 0,
             mechanics_counter: 0,
             health_counter: 0,
+            link_health_counter: 0,
+            max_latency_ns: 0,
             overrun_pressure: false,
-            overrun_mechanics: false,
             anchor: 0,
         }
     }
@@ -218,19 +237,21 @@ impl Engine {
     pub fn note_overrun(&mut self) {
         for c in &mut self.channels {
             c.overrun_pressure = true;
-            c.overrun_mechanics = true;
         }
     }
 
+    /// The input's status and whether it is lost. Precedence (SPEC.md
+    /// "CAN"): InputLost > InputInvalid > Overrun > InputStale > Valid;
+    /// Overrun is applied by [`Engine::step`], which knows the loop.
     fn status(plan: &ChannelPlan, c: &ChannelState, tick: u64) -> (Status, bool) {
         let age = c.last_valid_tick.map(|t| tick - t);
         let lost = age.is_none_or(|a| a > plan.lost_after_ticks);
         let recent_invalid =
             c.newest_invalid && c.newest_tick.is_some_and(|t| tick - t <= plan.stale_after_ticks);
-        let status = if recent_invalid {
-            Status::InputInvalid
-        } else if lost {
+        let status = if lost {
             Status::InputLost
+        } else if recent_invalid {
+            Status::InputInvalid
         } else if age.is_some_and(|a| a > plan.stale_after_ticks) {
             Status::InputStale
         } else {
@@ -258,27 +279,31 @@ impl Engine {
                 tick >= anchor && (tick - anchor).is_multiple_of(u64::from(m.period_ticks))
             };
 
+            c.max_latency_ns = c.max_latency_ns.max(health.wake_latency_ns);
             let (msg, sig) = &plan.pressure;
             if due(msg) {
-                let status =
-                    if status == Status::Valid && c.overrun_pressure { Status::Overrun } else { status };
-                c.overrun_pressure = false;
+                let overrun = c.overrun_pressure && matches!(status, Status::Valid | Status::InputStale);
+                let status = if overrun { Status::Overrun } else { status };
+                // While the loop catches up, its frames are stale and will
+                // be dropped: keep the Overrun for the first current one.
+                if !health.catching_up {
+                    c.overrun_pressure = false;
+                }
                 let mut f = frame(msg);
                 put(&sig.pipe, estimate.map(|e| e.p_pipe_kpa), &mut f.data);
                 put(&sig.chamber, estimate.map(|e| e.p_chamber_kpa), &mut f.data);
                 let phase = estimate.map_or(Phase::NotAvailable, |e| e.phase);
                 sig.phase.encode_raw(u64::from(phase.code()), &mut f.data);
                 sig.status.encode_raw(status as u64, &mut f.data);
-                finish(msg, &mut c.pressure_counter, &mut f);
+                finish(msg, tick, &mut c.pressure_counter, &mut f);
                 sink(i, &f);
             }
             let (msg, sig) = &plan.mechanics;
             if due(msg) {
-                c.overrun_mechanics = false;
                 let mut f = frame(msg);
                 put(&sig.stroke, estimate.map(|e| e.stroke_mm), &mut f.data);
                 put(&sig.clamp_force, estimate.map(|e| e.clamp_force_n), &mut f.data);
-                finish(msg, &mut c.mechanics_counter, &mut f);
+                finish(msg, tick, &mut c.mechanics_counter, &mut f);
                 sink(i, &f);
             }
             if let Some((msg, sig)) = &plan.health
@@ -286,12 +311,22 @@ impl Engine {
             {
                 let mut f = frame(msg);
                 sig.deadline_misses.encode(health.deadline_misses as f64, &mut f.data);
-                sig.max_latency.encode(health.max_latency_us as f64, &mut f.data);
+                sig.max_latency.encode(c.max_latency_ns.div_ceil(1000) as f64, &mut f.data);
+                c.max_latency_ns = 0;
                 let age_ms =
                     c.last_valid_tick.map(|t| (tick - t) as f64 * f64::from(self.plan.period_us) * 1e-3);
                 put(&sig.input_age, age_ms, &mut f.data);
                 sig.rejected_frames.encode(c.rejected as f64, &mut f.data);
-                finish(msg, &mut c.health_counter, &mut f);
+                finish(msg, tick, &mut c.health_counter, &mut f);
+                sink(i, &f);
+            }
+            if let Some((msg, sig)) = &plan.link_health
+                && due(msg)
+            {
+                let mut f = frame(msg);
+                sig.dropped_frames.encode(health.dropped_frames as f64, &mut f.data);
+                sig.dropped_inputs.encode(health.dropped_inputs as f64, &mut f.data);
+                finish(msg, tick, &mut c.link_health_counter, &mut f);
                 sink(i, &f);
             }
 
@@ -350,7 +385,14 @@ fn crc8_j1850_skipping(data: &[u8], skip: usize) -> u8 {
 }
 
 fn frame(msg: &OutputMessage) -> OutFrame {
-    OutFrame { id: msg.id, extended: msg.extended, len: msg.len as u8, data: msg.template }
+    OutFrame {
+        id: msg.id,
+        extended: msg.extended,
+        len: msg.len as u8,
+        data: msg.template,
+        tick: 0,
+        period_ticks: msg.period_ticks,
+    }
 }
 
 /// A value, or the all-ones "not available" raw value.
@@ -361,12 +403,14 @@ fn put(sig: &SignalPlan, value: Option<f64>, data: &mut [u8]) {
     }
 }
 
-/// The counter (+1 modulo 16 per frame of the message) and the CRC-8 SAE
-/// J1850 over the other bytes, in the last byte.
-fn finish(msg: &OutputMessage, counter: &mut u8, f: &mut OutFrame) {
+/// The tick, the counter (+1 per frame of the message, wrapping at
+/// 2^length) and the CRC-8 SAE J1850 over the other bytes, in the last
+/// byte.
+fn finish(msg: &OutputMessage, tick: u64, counter: &mut u64, f: &mut OutFrame) {
+    f.tick = tick;
     if let Some(c) = &msg.counter {
-        c.encode_raw(u64::from(*counter), &mut f.data);
-        *counter = (*counter + 1) & 0x0F;
+        c.encode_raw(*counter, &mut f.data);
+        *counter = (*counter + 1) & ((1u64 << c.length()) - 1);
     }
     if msg.has_checksum {
         let n = usize::from(f.len);

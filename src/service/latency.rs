@@ -143,9 +143,7 @@ pub struct SyntheticLoad {
     inputs: usize,
     ticks_per_half_cycle: u64,
     ticks_per_input: u64,
-    ticks_per_health: u64,
     ticks: u64,
-    max_latency_ns: u64,
     frames_out: u64,
 }
 
@@ -164,9 +162,7 @@ impl SyntheticLoad {
             inputs,
             ticks_per_half_cycle: ((HALF_CYCLE_S * 1e6) as u64 / period_us).max(1),
             ticks_per_input: (INPUT_PERIOD_MS * 1000 / period_us).max(1),
-            ticks_per_health: (1_000_000 / period_us).max(1),
             ticks,
-            max_latency_ns: 0,
             frames_out: 0,
         })
     }
@@ -197,19 +193,19 @@ impl SyntheticLoad {
                 let _ = self.engine.offer(ch, &frame[..len]);
             }
         }
-        self.max_latency_ns = self.max_latency_ns.max(tick.wake_latency_ns);
+        // The same health bookkeeping as `run`: the engine keeps the worst
+        // wake per health frame.
         let health = LoopHealth {
             deadline_misses: tick.missed_total,
-            max_latency_us: self.max_latency_ns.div_ceil(1000),
+            wake_latency_ns: tick.wake_latency_ns,
+            catching_up: tick.catch_up,
+            ..LoopHealth::default()
         };
         let frames_out = &mut self.frames_out;
         self.engine.step(health, &mut |_, f| {
             std::hint::black_box(f);
             *frames_out += 1;
         });
-        if (tick.index + 1).is_multiple_of(self.ticks_per_health) {
-            self.max_latency_ns = 0;
-        }
         if tick.index + 1 >= self.ticks { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
     }
 
@@ -325,8 +321,9 @@ mod tests {
     fn a_short_run_reports_every_tick_and_spec_keys() {
         let r = measure(&quiet_config(), 0.05).unwrap();
         assert_eq!(r.stats.ticks, 50);
-        // EPBE_Pressure and EPBE_Mechanics every 10 ms, EPBE_Health at tick 0.
-        assert_eq!(r.frames_out, 5 * 2 + 1);
+        // EPBE_Pressure and EPBE_Mechanics every 10 ms, EPBE_Health and
+        // EPBE_LinkHealth at tick 0.
+        assert_eq!(r.frames_out, 5 * 2 + 2);
         assert!(r.stats.samples >= 1 && r.stats.samples <= 50);
         let j = json(&r);
         for key in ["samples", "p50_us", "p99_us", "p999_us", "max_us", "missed"] {

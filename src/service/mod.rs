@@ -2,6 +2,8 @@
 
 pub mod calibrate;
 pub mod engine;
+#[cfg(feature = "fault-injection")]
+pub mod fault;
 pub mod latency;
 pub mod notify;
 pub mod plot;

@@ -106,6 +106,33 @@ struct Counters {
     /// value), and those its counter check says were lost on the bus.
     inputs_rejected: AtomicU64,
     inputs_lost: AtomicU64,
+    /// Output frames dropped as stale: not sent within one period of
+    /// their message after the tick they were computed for.
+    tx_stale: AtomicU64,
+    /// Input frames received but pushed out of the handover window before
+    /// the loop took them.
+    inputs_dropped: AtomicU64,
+    /// Since start, for EPBE_LinkHealth (the fields above are reset when
+    /// logged): every output frame not sent, every input frame dropped.
+    dropped_frames_total: AtomicU64,
+    dropped_inputs_total: AtomicU64,
+}
+
+impl Counters {
+    /// `n` output frames not sent, for `what` reason.
+    fn drop_frames(&self, what: &AtomicU64, n: u64) {
+        what.fetch_add(n, Ordering::Relaxed);
+        self.dropped_frames_total.fetch_add(n, Ordering::Relaxed);
+    }
+}
+
+/// An output frame on its way to the bus, with the CLOCK_MONOTONIC time
+/// after which it is stale: one period of its message after the tick it
+/// was computed for.
+#[derive(Clone, Copy, Debug)]
+struct TxFrame {
+    frame: OutFrame,
+    expires_ns: u64,
 }
 
 /// Initial and largest wait before reopening the interface.
@@ -146,7 +173,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let counters = Arc::new(Counters::default());
     let (slot_in, mut slot_out): (Vec<_>, Vec<_>) =
         plan.channels.iter().map(|_| triple_buffer::triple_buffer(&InputWindow::default())).unzip();
-    let (mut out_tx, mut out_rx) = rtrb::RingBuffer::<OutFrame>::new(OUT_RING);
+    let (mut out_tx, mut out_rx) = rtrb::RingBuffer::<TxFrame>::new(OUT_RING);
     let (mut rec_tx, mut rec_rx) = rtrb::RingBuffer::<Recorded>::new(RECORD_RING);
     let recording = record.is_some();
 
@@ -168,10 +195,12 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             let mut engine = Engine::new(loop_plan);
             let mut applied = vec![0u64; slot_out.len()];
             let mut base_ns = 0u64;
-            let mut max_latency_ns = 0u64;
-            let ticks_per_second = (1_000_000_000 / period_ns).max(1);
             let overrun_after_ns = u64::from(rt_section.overrun_after_us) * 1000;
+            #[cfg(feature = "fault-injection")]
+            let fault = super::fault::Fault::from_env();
             rt::run_loop(&rt_section, &loop_shared, |tick| {
+                #[cfg(feature = "fault-injection")]
+                fault.at_loop_tick(tick.index);
                 if tick.index == 0 {
                     base_ns = rt::clock::now_ns().saturating_sub(tick.wake_latency_ns);
                 }
@@ -182,6 +211,17 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                     let window = out.output_buffer();
                     // Each frame at the first tick at or after its stamp, in
                     // order: the newest one at this tick holds.
+                    // Sequence numbers are per channel: a gap before the
+                    // oldest sample not yet applied is frames the window
+                    // lost before the loop could take them.
+                    if let Some(first) = window.samples[..window.len].iter().find(|s| s.seq > applied[ch])
+                        && first.seq > applied[ch] + 1
+                    {
+                        let lost = first.seq - applied[ch] - 1;
+                        loop_counters.inputs_dropped.fetch_add(lost, Ordering::Relaxed);
+                        loop_counters.dropped_inputs_total.fetch_add(lost, Ordering::Relaxed);
+                        applied[ch] = first.seq - 1;
+                    }
                     for s in &window.samples[..window.len] {
                         if s.seq <= applied[ch] {
                             continue;
@@ -214,19 +254,19 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                 if tick.catch_up && tick.wake_latency_ns >= overrun_after_ns {
                     engine.note_overrun();
                 }
-                max_latency_ns = max_latency_ns.max(tick.wake_latency_ns);
                 let health = LoopHealth {
                     deadline_misses: tick.missed_total,
-                    max_latency_us: max_latency_ns.div_ceil(1000),
+                    wake_latency_ns: tick.wake_latency_ns,
+                    catching_up: tick.catch_up,
+                    dropped_frames: loop_counters.dropped_frames_total.load(Ordering::Relaxed),
+                    dropped_inputs: loop_counters.dropped_inputs_total.load(Ordering::Relaxed),
                 };
                 engine.step(health, &mut |_, f| {
-                    if out_tx.push(*f).is_err() {
-                        loop_counters.out_ring_full.fetch_add(1, Ordering::Relaxed);
+                    let expires_ns = base_ns + (f.tick + u64::from(f.period_ticks)) * period_ns;
+                    if out_tx.push(TxFrame { frame: *f, expires_ns }).is_err() {
+                        loop_counters.drop_frames(&loop_counters.out_ring_full, 1);
                     }
                 });
-                if tick.index % ticks_per_second == ticks_per_second - 1 {
-                    max_latency_ns = 0;
-                }
                 ControlFlow::Continue(())
             })
         })
@@ -245,6 +285,33 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             .map_err(|e| software("receive thread", &e))?
     };
 
+    // The record writer: a thread of its own, so that a slow disk delays
+    // neither the transmitter nor the loop; the loop's pushes into its
+    // bounded ring fail (counted) when it falls behind.
+    let writer_done = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let writer = match record.take() {
+        None => None,
+        Some((mut w, path)) => {
+            let (done, interface) = (writer_done.clone(), interface.clone());
+            let thread = std::thread::Builder::new()
+                .name("epb-record".into())
+                .spawn(move || -> Result<(), String> {
+                    let fail =
+                        |e: std::io::Error| format!("{}: cannot write the record: {e}", path.display());
+                    loop {
+                        let last = done.load(Ordering::Acquire);
+                        write_records(&mut w, &interface, &mut rec_rx).map_err(fail)?;
+                        if last {
+                            return w.flush().map_err(fail);
+                        }
+                        std::thread::sleep(Duration::from_millis(20));
+                    }
+                })
+                .map_err(|e| software("record writer", &e))?;
+            Some(thread)
+        }
+    };
+
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -254,20 +321,9 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
             .map_err(|e| software("SIGTERM handler", &e))?;
         let transmit = transmit(&interface, plan.period_us, &mut out_rx, &counters);
-        let writer = async {
-            let Some((w, path)) = record.as_mut() else {
-                return std::future::pending::<Result<(), CliError>>().await;
-            };
-            let mut every = tokio::time::interval(Duration::from_millis(20));
-            loop {
-                every.tick().await;
-                write_records(w, &interface, &mut rec_rx)
-                    .map_err(|e| CliError::io(format!("{}: {e}", path.display())))?;
-            }
-        };
         tokio::select! {
             _ = transmit => Ok(()),
-            r = writer => r,
+            died = supervise_threads(&loop_thread, &rx, writer.as_ref()) => Err(died),
             _ = tokio::signal::ctrl_c() => { tracing::info!("SIGINT: stopping"); Ok(()) }
             _ = sigterm.recv() => { tracing::info!("SIGTERM: stopping"); Ok(()) }
         }
@@ -278,13 +334,28 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     // The receive thread notices the stop within 50 ms, but nothing waits
     // for it: what it would still read has no loop left to go to.
     drop(rx);
-    if let Some((w, path)) = record.as_mut() {
-        write_records(w, &interface, &mut rec_rx)
-            .and_then(|_| w.flush())
-            .map_err(|e| CliError::io(format!("{}: {e}", path.display())))?;
+    writer_done.store(true, Ordering::Release);
+    let record_result = match writer.map(std::thread::JoinHandle::join) {
+        None | Some(Ok(Ok(()))) => Ok(()),
+        Some(Ok(Err(e))) => Err(CliError::io(e)),
+        Some(Err(panic)) => Err(died("record writer", Some(panic))),
+    };
+    // A thread that died is the first thing to tell.
+    let io_result = io_result.and(record_result);
+    let report = match report {
+        Ok(r) => r,
+        Err(panic) => {
+            let e = died("loop thread", Some(panic));
+            let _ = super::notify::status(&e.message);
+            return Err(io_result.err().unwrap_or(e));
+        }
+    };
+    if let Err(e) = &io_result {
+        tracing::error!("{e}");
+        let _ = super::notify::status(&e.message);
     }
     report_counters(&counters);
-    if let Ok(report) = report {
+    {
         let s = report.snapshot();
         tracing::info!(
             ticks = report.ticks,
@@ -299,6 +370,54 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     io_result
 }
 
+/// The error for a thread that ended while the daemon still needed it:
+/// exit 70, so that systemd's `Restart=on-failure` brings the daemon back.
+fn died(what: &str, panic: Option<Box<dyn std::any::Any + Send>>) -> CliError {
+    let why = match panic {
+        None => "it ended".to_string(),
+        Some(p) => {
+            match p.downcast_ref::<&str>().copied().or_else(|| p.downcast_ref::<String>().map(String::as_str))
+            {
+                Some(text) => format!("it panicked: {text}"),
+                None => "it panicked".to_string(),
+            }
+        }
+    };
+    CliError::new(
+        crate::error::exit::SOFTWARE,
+        format!("the {what} died ({why}); stopping so that the service restarts"),
+    )
+}
+
+/// Resolves when the loop, receive or record thread has ended while the
+/// daemon runs; none of them ends on its own unless something went wrong.
+/// Polled every 20 ms: a dead loop is noticed well within a second, before
+/// the systemd watchdog (which also fires, since the loop stopped
+/// advancing) would have to.
+async fn supervise_threads(
+    loop_thread: &std::thread::JoinHandle<rt::LoopReport>,
+    rx: &std::thread::JoinHandle<()>,
+    writer: Option<&std::thread::JoinHandle<Result<(), String>>>,
+) -> CliError {
+    let mut every = tokio::time::interval(Duration::from_millis(20));
+    loop {
+        every.tick().await;
+        let dead = if loop_thread.is_finished() {
+            "loop thread"
+        } else if rx.is_finished() {
+            "receive thread"
+        } else if writer.is_some_and(std::thread::JoinHandle::is_finished) {
+            "record writer"
+        } else {
+            continue;
+        };
+        let e = died(dead, None);
+        tracing::error!("{e}");
+        let _ = super::notify::status(&e.message);
+        return e;
+    }
+}
+
 /// The receive thread: its own current-thread runtime, SCHED_FIFO at
 /// `priority` when permitted; opens the interface (and reopens it with
 /// backoff when it goes away) until the loop is asked to stop.
@@ -310,6 +429,8 @@ fn receive_thread(
     shared: Arc<LoopShared>,
     counters: Arc<Counters>,
 ) {
+    #[cfg(feature = "fault-injection")]
+    super::fault::Fault::from_env().at_rx_start();
     if let Some(p) = priority
         && let Err(errno) = rt::thread::set_fifo(p)
     {
@@ -337,7 +458,7 @@ fn receive_thread(
         })
         .collect();
     let mut windows = vec![InputWindow::default(); slots.len()];
-    let mut seq = 0u64;
+    let mut seqs = vec![0u64; slots.len()];
     runtime.block_on(async {
         let mut backoff = BACKOFF_MIN;
         let mut check = tokio::time::interval(Duration::from_millis(50));
@@ -366,7 +487,7 @@ fn receive_thread(
                         Ok((frame, stamp)) => {
                             counters.rx_frames.fetch_add(1, Ordering::Relaxed);
                             let rx_ns = monotonic_of(stamp);
-                            on_frame(&plan, &frame, rx_ns, &mut windows, &mut slots, &mut seq, &counters);
+                            on_frame(&plan, &frame, rx_ns, &mut windows, &mut slots, &mut seqs, &counters);
                         }
                         Err(e) => break Some(e),
                     },
@@ -391,7 +512,7 @@ fn receive_thread(
 
 /// The transmit task: every period, sends what the loop produced, on a
 /// socket of its own that receives nothing; reopened like the receiver's.
-async fn transmit(interface: &str, period_us: u32, ring: &mut rtrb::Consumer<OutFrame>, counters: &Counters) {
+async fn transmit(interface: &str, period_us: u32, ring: &mut rtrb::Consumer<TxFrame>, counters: &Counters) {
     let mut backoff = BACKOFF_MIN;
     let mut tick = tokio::time::interval(Duration::from_micros(u64::from(period_us)));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -408,7 +529,7 @@ async fn transmit(interface: &str, period_us: u32, ring: &mut rtrb::Consumer<Out
             }
             _ => {
                 // Frames for a missing bus are dropped, and counted.
-                counters.tx_dropped.fetch_add(drain(ring), Ordering::Relaxed);
+                counters.drop_frames(&counters.tx_dropped, drain(ring));
                 tokio::time::sleep(backoff).await;
                 backoff = (backoff * 2).min(BACKOFF_MAX);
                 continue;
@@ -474,7 +595,7 @@ fn on_frame(
     rx_ns: u64,
     windows: &mut [InputWindow],
     slots: &mut [triple_buffer::Input<InputWindow>],
-    seq: &mut u64,
+    seqs: &mut [u64],
     counters: &Counters,
 ) {
     let data = match frame {
@@ -491,43 +612,62 @@ fn on_frame(
     };
     let payload = data.data();
     for ch in plan.routes(id, extended) {
-        *seq += 1;
+        seqs[ch] += 1;
         let mut buf = [0u8; 8];
         buf[..payload.len()].copy_from_slice(payload);
-        windows[ch].push(InputSample { seq: *seq, rx_ns, id, extended, len: payload.len() as u8, data: buf });
+        windows[ch].push(InputSample {
+            seq: seqs[ch],
+            rx_ns,
+            id,
+            extended,
+            len: payload.len() as u8,
+            data: buf,
+        });
         slots[ch].write(windows[ch]);
     }
 }
 
 /// Sends what the loop produced without waiting: a frame the kernel will
-/// not queue now is dropped and counted. Errors other than a full queue
-/// mean the interface is gone.
+/// not queue now is dropped and counted, and so is a frame that is stale
+/// (its message's period has passed since the tick it was computed for:
+/// after a stall the backlog is dropped and the first frame out is a
+/// current one). Errors other than a full queue mean the interface is gone.
 fn send_all(
     socket: &CanSocket,
-    ring: &mut rtrb::Consumer<OutFrame>,
+    ring: &mut rtrb::Consumer<TxFrame>,
     counters: &Counters,
 ) -> std::io::Result<()> {
-    while let Ok(f) = ring.pop() {
-        let id: Id = if f.extended {
-            ExtendedId::new(f.id).map(Id::Extended).unwrap_or(Id::Extended(ExtendedId::ZERO))
+    let now_ns = rt::clock::now_ns();
+    while let Ok(TxFrame { frame: f, expires_ns }) = ring.pop() {
+        if now_ns > expires_ns {
+            counters.drop_frames(&counters.tx_stale, 1);
+            continue;
+        }
+        // Output IDs are checked when the plan is compiled; should one
+        // still not build, the frame is dropped, never sent as another ID.
+        let id: Option<Id> = if f.extended {
+            ExtendedId::new(f.id).map(Id::Extended)
         } else {
-            StandardId::new(f.id as u16).map(Id::Standard).unwrap_or(Id::Standard(StandardId::ZERO))
+            u16::try_from(f.id).ok().and_then(StandardId::new).map(Id::Standard)
         };
-        let Some(frame) = CanFrame::new(id, f.payload()) else { continue };
+        let Some(frame) = id.and_then(|id| CanFrame::new(id, f.payload())) else {
+            counters.drop_frames(&counters.tx_dropped, 1);
+            continue;
+        };
         match socket.try_write_frame(frame) {
             Ok(()) => {
                 counters.tx_sent.fetch_add(1, Ordering::Relaxed);
             }
             Err(e) if matches!(e.raw_os_error(), Some(libc::ENOBUFS) | Some(libc::EAGAIN)) => {
-                counters.tx_dropped.fetch_add(1, Ordering::Relaxed);
+                counters.drop_frames(&counters.tx_dropped, 1);
             }
             Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
-                counters.tx_dropped.fetch_add(1, Ordering::Relaxed);
+                counters.drop_frames(&counters.tx_dropped, 1);
             }
             // A downed interface: keep the socket, drop the frame; the
             // index check notices when the interface is deleted.
             Err(e) if e.raw_os_error() == Some(libc::ENETDOWN) => {
-                counters.tx_dropped.fetch_add(1, Ordering::Relaxed);
+                counters.drop_frames(&counters.tx_dropped, 1);
             }
             Err(e) => return Err(e),
         }
@@ -535,7 +675,7 @@ fn send_all(
     Ok(())
 }
 
-fn drain(ring: &mut rtrb::Consumer<OutFrame>) -> u64 {
+fn drain(ring: &mut rtrb::Consumer<TxFrame>) -> u64 {
     let mut n = 0;
     while ring.pop().is_ok() {
         n += 1;
@@ -560,6 +700,16 @@ fn report_counters(c: &Counters) {
     let tx = c.tx_dropped.swap(0, Ordering::Relaxed);
     let bus = c.bus_errors.swap(0, Ordering::Relaxed);
     let rec = c.record_ring_full.swap(0, Ordering::Relaxed);
+    let stale = c.tx_stale.swap(0, Ordering::Relaxed);
+    let lost_in = c.inputs_dropped.swap(0, Ordering::Relaxed);
+    if stale + lost_in > 0 {
+        tracing::warn!(
+            stale_frames_dropped = stale,
+            input_frames_dropped = lost_in,
+            "stale output frames dropped (the process or transmitter stalled) or input frames lost in the \
+             handover to the loop in the last period"
+        );
+    }
     let rejected = c.inputs_rejected.swap(0, Ordering::Relaxed);
     let lost = c.inputs_lost.swap(0, Ordering::Relaxed);
     if rejected + lost > 0 {
