@@ -332,28 +332,31 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let report = loop_thread.join();
     let _ = supervisor.join();
     // The receive thread notices the stop within 50 ms, but nothing waits
-    // for it: what it would still read has no loop left to go to.
-    drop(rx);
+    // for it (what it would still read has no loop left to go to), unless
+    // it has already ended: then how it ended is worth telling.
+    let rx_panic = if rx.is_finished() { rx.join().err() } else { None };
     writer_done.store(true, Ordering::Release);
     let record_result = match writer.map(std::thread::JoinHandle::join) {
         None | Some(Ok(Ok(()))) => Ok(()),
         Some(Ok(Err(e))) => Err(CliError::io(e)),
         Some(Err(panic)) => Err(died("record writer", Some(panic))),
     };
-    // A thread that died is the first thing to tell.
-    let io_result = io_result.and(record_result);
-    let report = match report {
-        Ok(r) => r,
-        Err(panic) => {
-            let e = died("loop thread", Some(panic));
-            let _ = super::notify::status(&e.message);
-            return Err(io_result.err().unwrap_or(e));
-        }
+    // A thread that panicked is the first thing to tell, with its message;
+    // then a thread that ended, a write error, anything else.
+    let (report, loop_panic) = match report {
+        Ok(r) => (Some(r), None),
+        Err(panic) => (None, Some(died("loop thread", Some(panic)))),
     };
-    if let Err(e) = &io_result {
+    let result = match (loop_panic, rx_panic) {
+        (Some(e), _) => Err(e),
+        (None, Some(panic)) => Err(died("receive thread", Some(panic))),
+        (None, None) => io_result.and(record_result),
+    };
+    if let Err(e) = &result {
         tracing::error!("{e}");
         let _ = super::notify::status(&e.message);
     }
+    let Some(report) = report else { return result };
     report_counters(&counters);
     {
         let s = report.snapshot();
@@ -367,7 +370,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             "loop stopped"
         );
     }
-    io_result
+    result
 }
 
 /// The error for a thread that ended while the daemon still needed it:
@@ -411,10 +414,7 @@ async fn supervise_threads(
         } else {
             continue;
         };
-        let e = died(dead, None);
-        tracing::error!("{e}");
-        let _ = super::notify::status(&e.message);
-        return e;
+        return died(dead, None);
     }
 }
 
