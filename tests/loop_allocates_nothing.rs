@@ -115,3 +115,54 @@ fn the_loop_allocates_nothing_after_start() {
     assert!(load.frames_out() > 2 * ARMED_TICKS / 10, "the engine encoded its output frames");
     assert_eq!(ARMED_ALLOCATIONS.load(Ordering::Relaxed), 0, "allocations inside the loop");
 }
+
+/// `run`'s own tick body, driven as its loop thread drives it: input
+/// frames published by the receive side (well-formed, with counter and
+/// CRC, every 10 ms), outputs and records drained as the transmitter and
+/// the record writer drain them.
+#[test]
+fn the_run_loop_body_allocates_nothing_after_start() {
+    use epb_estimator::can::plan::Plan;
+    use epb_estimator::service::run::LoopBody;
+
+    let cfg = Config::load_with_env(None, std::iter::empty()).unwrap();
+    let plan = Plan::compile(&cfg).unwrap();
+    let period_ns = u64::from(plan.period_us) * 1000;
+    let base_ns = epb_estimator::rt::clock::now_ns();
+    let (mut body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, base_ns, 0);
+    let (id, extended) = (plan.channels[0].route.id, plan.channels[0].route.extended);
+    let rt = RtSection { period_us: 1000, priority: 0, cpu: None, lock_memory: true, ..RtSection::default() };
+    let shared = LoopShared::new();
+    let mut sent = 0u64;
+    let mut recorded = 0u64;
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            run_loop(&rt, &shared, |tick| {
+                if tick.index == WARM_UP_TICKS {
+                    ARMED.with(|a| a.set(true));
+                }
+                if tick.index.is_multiple_of(10) {
+                    let p_kpa = if (tick.index / 500) % 2 == 0 { 850.0 } else { 50.0 };
+                    let mut frame = [0u8; 64];
+                    let n = plan.channels[0].input_frame(p_kpa, tick.index / 10, &mut frame);
+                    ports.inputs.publish(0, base_ns + tick.index * period_ns, id, extended, &frame[..n]);
+                }
+                let flow = body.tick(tick);
+                while ports.out.pop().is_ok() {
+                    sent += 1;
+                }
+                while ports.records.pop().is_ok() {
+                    recorded += 1;
+                }
+                if tick.index + 1 >= WARM_UP_TICKS + ARMED_TICKS { ControlFlow::Break(()) } else { flow }
+            });
+            ARMED.with(|a| a.set(false));
+        })
+        .join()
+        .unwrap()
+    });
+    assert!(sent > 2 * ARMED_TICKS / 10, "{sent} frames handed to the transmitter");
+    assert!(recorded >= (WARM_UP_TICKS + ARMED_TICKS) / 10, "{recorded} inputs recorded");
+    assert_eq!(body.engine().rejected(0), 0, "every input was well-formed");
+    assert_eq!(ARMED_ALLOCATIONS.load(Ordering::Relaxed), 0, "allocations inside the loop");
+}

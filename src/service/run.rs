@@ -67,7 +67,7 @@ const WINDOW: usize = 8;
 
 /// The slot's value: a channel's newest frames, oldest first.
 #[derive(Clone, Copy, Debug, Default)]
-struct InputWindow {
+pub struct InputWindow {
     len: usize,
     samples: [InputSample; WINDOW],
 }
@@ -85,17 +85,17 @@ impl InputWindow {
 
 /// A consumed input frame for `--record`: the tick's time and the frame.
 #[derive(Clone, Copy, Debug, Default)]
-struct Recorded {
-    t_us: u64,
-    id: u32,
-    extended: bool,
-    len: u8,
-    data: [u8; 8],
+pub struct Recorded {
+    pub t_us: u64,
+    pub id: u32,
+    pub extended: bool,
+    pub len: u8,
+    pub data: [u8; 8],
 }
 
 /// Counters the tasks and the loop share, for logs at a bounded rate.
-#[derive(Default)]
-struct Counters {
+#[derive(Default, Debug)]
+pub struct Counters {
     out_ring_full: AtomicU64,
     record_ring_full: AtomicU64,
     tx_dropped: AtomicU64,
@@ -130,9 +130,9 @@ impl Counters {
 /// after which it is stale: one period of its message after the tick it
 /// was computed for.
 #[derive(Clone, Copy, Debug)]
-struct TxFrame {
-    frame: OutFrame,
-    expires_ns: u64,
+pub struct TxFrame {
+    pub frame: OutFrame,
+    pub expires_ns: u64,
 }
 
 /// Initial and largest wait before reopening the interface.
@@ -170,106 +170,23 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     };
 
     let shared = Arc::new(LoopShared::new());
-    let counters = Arc::new(Counters::default());
-    let (slot_in, mut slot_out): (Vec<_>, Vec<_>) =
-        plan.channels.iter().map(|_| triple_buffer::triple_buffer(&InputWindow::default())).unzip();
-    let (mut out_tx, mut out_rx) = rtrb::RingBuffer::<TxFrame>::new(OUT_RING);
-    let (mut rec_tx, mut rec_rx) = rtrb::RingBuffer::<Recorded>::new(RECORD_RING);
     let recording = record.is_some();
-
     // CLOCK_REALTIME − CLOCK_MONOTONIC, for record timestamps.
     let realtime_offset_ns = {
         let wall = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
         wall.as_nanos() as i128 - i128::from(rt::clock::now_ns())
     };
-
-    // The loop thread: owns the engine.
+    // Tick 0's deadline is taken when the loop starts (base 0).
+    let (mut body, ports) = LoopBody::new(&plan, config.rt.overrun_after_us, 0, realtime_offset_ns);
+    if !recording {
+        body.rec_tx = None;
+    }
+    let LoopPorts { inputs: publisher, out: mut out_rx, records: mut rec_rx, counters } = ports;
     let loop_shared = shared.clone();
-    let loop_counters = counters.clone();
     let rt_section = config.rt.clone();
-    let loop_plan = plan.clone();
     let loop_thread = std::thread::Builder::new()
         .name("epb-loop".into())
-        .spawn(move || {
-            let period_ns = u64::from(loop_plan.period_us) * 1000;
-            let mut engine = Engine::new(loop_plan);
-            let mut applied = vec![0u64; slot_out.len()];
-            let mut base_ns = 0u64;
-            let overrun_after_ns = u64::from(rt_section.overrun_after_us) * 1000;
-            #[cfg(feature = "fault-injection")]
-            let fault = super::fault::Fault::from_env();
-            rt::run_loop(&rt_section, &loop_shared, |tick| {
-                #[cfg(feature = "fault-injection")]
-                fault.at_loop_tick(tick.index);
-                if tick.index == 0 {
-                    base_ns = rt::clock::now_ns().saturating_sub(tick.wake_latency_ns);
-                }
-                // The tick's time: its deadline on the grid.
-                let t_ns = base_ns + tick.index * period_ns;
-                for (ch, out) in slot_out.iter_mut().enumerate() {
-                    out.update();
-                    let window = out.output_buffer();
-                    // Each frame at the first tick at or after its stamp, in
-                    // order: the newest one at this tick holds.
-                    // Sequence numbers are per channel: a gap before the
-                    // oldest sample not yet applied is frames the window
-                    // lost before the loop could take them.
-                    if let Some(first) = window.samples[..window.len].iter().find(|s| s.seq > applied[ch])
-                        && first.seq > applied[ch] + 1
-                    {
-                        let lost = first.seq - applied[ch] - 1;
-                        loop_counters.inputs_dropped.fetch_add(lost, Ordering::Relaxed);
-                        loop_counters.dropped_inputs_total.fetch_add(lost, Ordering::Relaxed);
-                        applied[ch] = first.seq - 1;
-                    }
-                    for s in &window.samples[..window.len] {
-                        if s.seq <= applied[ch] {
-                            continue;
-                        }
-                        if s.rx_ns > t_ns {
-                            break;
-                        }
-                        applied[ch] = s.seq;
-                        let lost_before = engine.lost_inputs(ch);
-                        if engine.offer(ch, &s.data[..usize::from(s.len)]).is_err() {
-                            loop_counters.inputs_rejected.fetch_add(1, Ordering::Relaxed);
-                        }
-                        let lost = engine.lost_inputs(ch) - lost_before;
-                        if lost > 0 {
-                            loop_counters.inputs_lost.fetch_add(lost, Ordering::Relaxed);
-                        }
-                        if recording {
-                            let t_us = ((i128::from(t_ns) + realtime_offset_ns).max(0) / 1000) as u64;
-                            let r =
-                                Recorded { t_us, id: s.id, extended: s.extended, len: s.len, data: s.data };
-                            if rec_tx.push(r).is_err() {
-                                loop_counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
-                            }
-                        }
-                    }
-                }
-                // Overrun: the loop fell behind by more than the configured
-                // lateness (one output period by default). Shorter misses are
-                // stepped through exactly and counted in EPBE_DeadlineMisses.
-                if tick.catch_up && tick.wake_latency_ns >= overrun_after_ns {
-                    engine.note_overrun();
-                }
-                let health = LoopHealth {
-                    deadline_misses: tick.missed_total,
-                    wake_latency_ns: tick.wake_latency_ns,
-                    catching_up: tick.catch_up,
-                    dropped_frames: loop_counters.dropped_frames_total.load(Ordering::Relaxed),
-                    dropped_inputs: loop_counters.dropped_inputs_total.load(Ordering::Relaxed),
-                };
-                engine.step(health, &mut |_, f| {
-                    let expires_ns = base_ns + (f.tick + u64::from(f.period_ticks)) * period_ns;
-                    if out_tx.push(TxFrame { frame: *f, expires_ns }).is_err() {
-                        loop_counters.drop_frames(&loop_counters.out_ring_full, 1);
-                    }
-                });
-                ControlFlow::Continue(())
-            })
-        })
+        .spawn(move || rt::run_loop(&rt_section, &loop_shared, |tick| body.tick(tick)))
         .map_err(|e| software("loop thread", &e))?;
     let supervisor = super::notify::spawn_supervisor(shared.clone()).map_err(|e| software("notifier", &e))?;
 
@@ -281,7 +198,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
             (plan.clone(), shared.clone(), counters.clone(), interface.clone());
         std::thread::Builder::new()
             .name("epb-rx".into())
-            .spawn(move || receive_thread(plan, interface, slot_in, rx_priority, shared, counters))
+            .spawn(move || receive_thread(plan, interface, publisher, rx_priority, shared, counters))
             .map_err(|e| software("receive thread", &e))?
     };
 
@@ -373,6 +290,187 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     result
 }
 
+/// One tick of `run`'s loop thread, a named type so that the tests can
+/// drive it as the loop does (tests/loop_allocates_nothing.rs holds it to
+/// zero allocations; tests/record_replay.rs replays what it records):
+/// takes each channel's newest input frames from the receive side, applies
+/// each at the first tick at or after its kernel stamp, notes an overrun,
+/// steps the engine, and hands the frames out with their expiry time.
+pub struct LoopBody {
+    engine: Engine,
+    slots: Vec<triple_buffer::Output<InputWindow>>,
+    /// Per channel, the sequence number of the newest frame applied.
+    applied: Vec<u64>,
+    /// CLOCK_MONOTONIC of tick 0's deadline, set at tick 0.
+    base_ns: u64,
+    period_ns: u64,
+    overrun_after_ns: u64,
+    counters: Arc<Counters>,
+    out_tx: rtrb::Producer<TxFrame>,
+    rec_tx: Option<rtrb::Producer<Recorded>>,
+    /// CLOCK_REALTIME − CLOCK_MONOTONIC, for record timestamps.
+    realtime_offset_ns: i128,
+    #[cfg(feature = "fault-injection")]
+    fault: super::fault::Fault,
+}
+
+/// The other ends of a [`LoopBody`]'s handovers, for a test that drives it.
+pub struct LoopPorts {
+    pub inputs: InputPublisher,
+    pub out: rtrb::Consumer<TxFrame>,
+    pub records: rtrb::Consumer<Recorded>,
+    pub counters: Arc<Counters>,
+}
+
+impl LoopBody {
+    /// A loop body for `plan` with its ports; tick 0's deadline at
+    /// `base_ns` on the monotonic clock, records stamped as if the wall
+    /// clock were `realtime_offset_ns` ahead of it.
+    pub fn new(
+        plan: &Plan,
+        overrun_after_us: u32,
+        base_ns: u64,
+        realtime_offset_ns: i128,
+    ) -> (LoopBody, LoopPorts) {
+        let (slot_in, slot_out): (Vec<_>, Vec<_>) =
+            plan.channels.iter().map(|_| triple_buffer::triple_buffer(&InputWindow::default())).unzip();
+        let (out_tx, out) = rtrb::RingBuffer::<TxFrame>::new(OUT_RING);
+        let (rec_tx, records) = rtrb::RingBuffer::<Recorded>::new(RECORD_RING);
+        let counters = Arc::new(Counters::default());
+        let body = LoopBody {
+            engine: Engine::new(plan.clone()),
+            slots: slot_out,
+            applied: vec![0; plan.channels.len()],
+            base_ns,
+            period_ns: u64::from(plan.period_us) * 1000,
+            overrun_after_ns: u64::from(overrun_after_us) * 1000,
+            counters: counters.clone(),
+            out_tx,
+            rec_tx: Some(rec_tx),
+            realtime_offset_ns,
+            #[cfg(feature = "fault-injection")]
+            fault: super::fault::Fault::default(),
+        };
+        let inputs = InputPublisher::new(slot_in);
+        (body, LoopPorts { inputs, out, records, counters })
+    }
+
+    /// The engine, for a test's look at its state.
+    pub fn engine(&self) -> &Engine {
+        &self.engine
+    }
+
+    /// One tick: no allocation, no lock, no blocking call.
+    pub fn tick(&mut self, tick: rt::LoopTick) -> ControlFlow<()> {
+        #[cfg(feature = "fault-injection")]
+        self.fault.at_loop_tick(tick.index);
+        if tick.index == 0 && self.base_ns == 0 {
+            self.base_ns = rt::clock::now_ns().saturating_sub(tick.wake_latency_ns);
+        }
+        let counters = &*self.counters;
+        // The tick's time: its deadline on the grid.
+        let t_ns = self.base_ns + tick.index * self.period_ns;
+        for (ch, out) in self.slots.iter_mut().enumerate() {
+            out.update();
+            let window = out.output_buffer();
+            let applied = &mut self.applied[ch];
+            // Sequence numbers are per channel: a gap before the oldest
+            // sample not yet applied is frames the window lost before the
+            // loop could take them.
+            if let Some(first) = window.samples[..window.len].iter().find(|s| s.seq > *applied)
+                && first.seq > *applied + 1
+            {
+                let lost = first.seq - *applied - 1;
+                counters.inputs_dropped.fetch_add(lost, Ordering::Relaxed);
+                counters.dropped_inputs_total.fetch_add(lost, Ordering::Relaxed);
+                *applied = first.seq - 1;
+            }
+            // Each frame at the first tick at or after its stamp, in order:
+            // the newest one at this tick holds.
+            for s in &window.samples[..window.len] {
+                if s.seq <= *applied {
+                    continue;
+                }
+                if s.rx_ns > t_ns {
+                    break;
+                }
+                *applied = s.seq;
+                let lost_before = self.engine.lost_inputs(ch);
+                if self.engine.offer(ch, &s.data[..usize::from(s.len)]).is_err() {
+                    counters.inputs_rejected.fetch_add(1, Ordering::Relaxed);
+                }
+                let lost = self.engine.lost_inputs(ch) - lost_before;
+                if lost > 0 {
+                    counters.inputs_lost.fetch_add(lost, Ordering::Relaxed);
+                }
+                if let Some(rec_tx) = self.rec_tx.as_mut() {
+                    let t_us = ((i128::from(t_ns) + self.realtime_offset_ns).max(0) / 1000) as u64;
+                    let r = Recorded { t_us, id: s.id, extended: s.extended, len: s.len, data: s.data };
+                    if rec_tx.push(r).is_err() {
+                        counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
+            }
+        }
+        // Overrun: the loop fell behind by more than the configured
+        // lateness (one output period by default). Shorter misses are
+        // stepped through exactly and counted in EPBE_DeadlineMisses.
+        if tick.catch_up && tick.wake_latency_ns >= self.overrun_after_ns {
+            self.engine.note_overrun();
+        }
+        let health = LoopHealth {
+            deadline_misses: tick.missed_total,
+            wake_latency_ns: tick.wake_latency_ns,
+            catching_up: tick.catch_up,
+            dropped_frames: counters.dropped_frames_total.load(Ordering::Relaxed),
+            dropped_inputs: counters.dropped_inputs_total.load(Ordering::Relaxed),
+        };
+        let (base_ns, period_ns, out_tx) = (self.base_ns, self.period_ns, &mut self.out_tx);
+        self.engine.step(health, &mut |_, f| {
+            let expires_ns = base_ns + (f.tick + u64::from(f.period_ticks)) * period_ns;
+            if out_tx.push(TxFrame { frame: *f, expires_ns }).is_err() {
+                counters.drop_frames(&counters.out_ring_full, 1);
+            }
+        });
+        ControlFlow::Continue(())
+    }
+}
+
+/// The receive side of the input handover: per channel, the newest
+/// frames with their kernel stamps and a per-channel sequence number,
+/// published through a triple buffer that the loop reads without waiting.
+pub struct InputPublisher {
+    windows: Vec<InputWindow>,
+    slots: Vec<triple_buffer::Input<InputWindow>>,
+    seqs: Vec<u64>,
+}
+
+impl InputPublisher {
+    fn new(slots: Vec<triple_buffer::Input<InputWindow>>) -> InputPublisher {
+        InputPublisher {
+            windows: vec![InputWindow::default(); slots.len()],
+            seqs: vec![0; slots.len()],
+            slots,
+        }
+    }
+
+    /// Publishes a classic frame of channel `ch` received at `rx_ns`
+    /// (CLOCK_MONOTONIC), with the channel's few before it.
+    pub fn publish(&mut self, ch: usize, rx_ns: u64, id: u32, extended: bool, payload: &[u8]) {
+        let (Some(window), Some(slot), Some(seq)) =
+            (self.windows.get_mut(ch), self.slots.get_mut(ch), self.seqs.get_mut(ch))
+        else {
+            return;
+        };
+        *seq += 1;
+        let mut data = [0u8; 8];
+        let len = payload.len().min(8);
+        data[..len].copy_from_slice(&payload[..len]);
+        window.push(InputSample { seq: *seq, rx_ns, id, extended, len: len as u8, data });
+        slot.write(*window);
+    }
+}
+
 /// The error for a thread that ended while the daemon still needed it:
 /// exit 70, so that systemd's `Restart=on-failure` brings the daemon back.
 fn died(what: &str, panic: Option<Box<dyn std::any::Any + Send>>) -> CliError {
@@ -424,7 +522,7 @@ async fn supervise_threads(
 fn receive_thread(
     plan: Plan,
     interface: String,
-    mut slots: Vec<triple_buffer::Input<InputWindow>>,
+    mut publisher: InputPublisher,
     priority: Option<i32>,
     shared: Arc<LoopShared>,
     counters: Arc<Counters>,
@@ -457,8 +555,6 @@ fn receive_thread(
             }
         })
         .collect();
-    let mut windows = vec![InputWindow::default(); slots.len()];
-    let mut seqs = vec![0u64; slots.len()];
     runtime.block_on(async {
         let mut backoff = BACKOFF_MIN;
         let mut check = tokio::time::interval(Duration::from_millis(50));
@@ -487,7 +583,7 @@ fn receive_thread(
                         Ok((frame, stamp)) => {
                             counters.rx_frames.fetch_add(1, Ordering::Relaxed);
                             let rx_ns = monotonic_of(stamp);
-                            on_frame(&plan, &frame, rx_ns, &mut windows, &mut slots, &mut seqs, &counters);
+                            on_frame(&plan, &frame, rx_ns, &mut publisher, &counters);
                         }
                         Err(e) => break Some(e),
                     },
@@ -589,15 +685,7 @@ fn interface_index(interface: &str) -> Option<u32> {
 
 /// Publishes an input frame, with the channel's few before it, to every
 /// channel it belongs to.
-fn on_frame(
-    plan: &Plan,
-    frame: &CanFrame,
-    rx_ns: u64,
-    windows: &mut [InputWindow],
-    slots: &mut [triple_buffer::Input<InputWindow>],
-    seqs: &mut [u64],
-    counters: &Counters,
-) {
+fn on_frame(plan: &Plan, frame: &CanFrame, rx_ns: u64, publisher: &mut InputPublisher, counters: &Counters) {
     let data = match frame {
         CanFrame::Data(f) => f,
         CanFrame::Error(_) => {
@@ -610,20 +698,8 @@ fn on_frame(
         Id::Standard(s) => (u32::from(s.as_raw()), false),
         Id::Extended(x) => (x.as_raw(), true),
     };
-    let payload = data.data();
     for ch in plan.routes(id, extended) {
-        seqs[ch] += 1;
-        let mut buf = [0u8; 8];
-        buf[..payload.len()].copy_from_slice(payload);
-        windows[ch].push(InputSample {
-            seq: seqs[ch],
-            rx_ns,
-            id,
-            extended,
-            len: payload.len() as u8,
-            data: buf,
-        });
-        slots[ch].write(windows[ch]);
+        publisher.publish(ch, rx_ns, id, extended, data.data());
     }
 }
 
@@ -638,11 +714,7 @@ fn send_all(
     counters: &Counters,
 ) -> std::io::Result<()> {
     let now_ns = rt::clock::now_ns();
-    while let Ok(TxFrame { frame: f, expires_ns }) = ring.pop() {
-        if now_ns > expires_ns {
-            counters.drop_frames(&counters.tx_stale, 1);
-            continue;
-        }
+    while let Some(f) = next_fresh(ring, now_ns, counters) {
         // Output IDs are checked when the plan is compiled; should one
         // still not build, the frame is dropped, never sent as another ID.
         let id: Option<Id> = if f.extended {
@@ -673,6 +745,18 @@ fn send_all(
         }
     }
     Ok(())
+}
+
+/// The next frame of the ring that is still current at `now_ns`; the stale
+/// ones before it are dropped and counted.
+fn next_fresh(ring: &mut rtrb::Consumer<TxFrame>, now_ns: u64, counters: &Counters) -> Option<OutFrame> {
+    while let Ok(TxFrame { frame, expires_ns }) = ring.pop() {
+        if now_ns <= expires_ns {
+            return Some(frame);
+        }
+        counters.drop_frames(&counters.tx_stale, 1);
+    }
+    None
 }
 
 fn drain(ring: &mut rtrb::Consumer<TxFrame>) -> u64 {
@@ -728,5 +812,39 @@ fn report_counters(c: &Counters) {
             record_dropped = rec,
             "frames dropped or bus errors in the last period"
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn out(tick: u64) -> OutFrame {
+        OutFrame { id: 0x0CFF_3080, extended: true, len: 8, data: [0; 8], tick, period_ticks: 10 }
+    }
+
+    #[test]
+    fn after_a_stall_the_backlog_is_dropped_and_counted_and_the_current_frame_goes_out() {
+        // 1 ms ticks from 0 ns: frames of ticks 0, 10, ..., 600 were queued
+        // while the transmitter stalled; it wakes at 605 ms.
+        let period_ns = 1_000_000;
+        let (mut tx, mut rx) = rtrb::RingBuffer::<TxFrame>::new(128);
+        for k in (0..=600).step_by(10) {
+            let f = out(k);
+            let expires_ns = (f.tick + u64::from(f.period_ticks)) * period_ns;
+            tx.push(TxFrame { frame: f, expires_ns }).expect("room");
+        }
+        let counters = Counters::default();
+        let now_ns = 605 * period_ns;
+        // Ticks 0..=590 expired at 10..=600 ms: 60 stale frames. Tick 600's
+        // frame is current until 610 ms: it goes out, and only it.
+        let first = next_fresh(&mut rx, now_ns, &counters).expect("a current frame");
+        assert_eq!(first.tick, 600);
+        assert_eq!(next_fresh(&mut rx, now_ns, &counters), None);
+        assert_eq!(counters.tx_stale.load(Ordering::Relaxed), 60);
+        assert_eq!(counters.dropped_frames_total.load(Ordering::Relaxed), 60);
+        // A frame exactly at its expiry time is still current.
+        tx.push(TxFrame { frame: out(700), expires_ns: 710 * period_ns }).expect("room");
+        assert!(next_fresh(&mut rx, 710 * period_ns, &counters).is_some());
     }
 }
