@@ -310,6 +310,9 @@ pub struct LoopBody {
     rec_tx: Option<rtrb::Producer<Recorded>>,
     /// CLOCK_REALTIME − CLOCK_MONOTONIC, for record timestamps.
     realtime_offset_ns: i128,
+    /// The latest wake since the loop started catching up (0 when it is
+    /// not catching up).
+    catch_up_late_ns: u64,
     #[cfg(feature = "fault-injection")]
     fault: super::fault::Fault,
 }
@@ -348,6 +351,7 @@ impl LoopBody {
             out_tx,
             rec_tx: Some(rec_tx),
             realtime_offset_ns,
+            catch_up_late_ns: 0,
             #[cfg(feature = "fault-injection")]
             fault: super::fault::Fault::default(),
         };
@@ -425,9 +429,29 @@ impl LoopBody {
             dropped_frames: counters.dropped_frames_total.load(Ordering::Relaxed),
             dropped_inputs: counters.dropped_inputs_total.load(Ordering::Relaxed),
         };
+        // A wake later than a message's period makes every frame of that
+        // message stale at once until the loop is on time again: sending
+        // them would be a burst of old estimates just before the current
+        // ones. A shorter miss keeps them (they are less than one period
+        // old). The lateness counts until a wake is less than a period
+        // late: after a long stall the loop may need more than one wake to
+        // catch up (stepping 600 ticks takes a few ms on a slow CPU), and
+        // the frames of those wakes, the last tick of each included, would
+        // come out late and back to back with the next ones.
+        self.catch_up_late_ns = if tick.wake_latency_ns >= self.period_ns {
+            self.catch_up_late_ns.max(tick.wake_latency_ns)
+        } else {
+            0
+        };
         let (base_ns, period_ns, out_tx) = (self.base_ns, self.period_ns, &mut self.out_tx);
+        let late_ns = self.catch_up_late_ns;
         self.engine.step(health, &mut |_, f| {
-            let expires_ns = base_ns + (f.tick + u64::from(f.period_ticks)) * period_ns;
+            let message_period_ns = u64::from(f.period_ticks) * period_ns;
+            let expires_ns = if late_ns >= message_period_ns {
+                0
+            } else {
+                base_ns + f.tick * period_ns + message_period_ns
+            };
             if out_tx.push(TxFrame { frame: *f, expires_ns }).is_err() {
                 counters.drop_frames(&counters.out_ring_full, 1);
             }
@@ -713,8 +737,7 @@ fn send_all(
     ring: &mut rtrb::Consumer<TxFrame>,
     counters: &Counters,
 ) -> std::io::Result<()> {
-    let now_ns = rt::clock::now_ns();
-    while let Some(f) = next_fresh(ring, now_ns, counters) {
+    while let Some(f) = next_fresh(ring, rt::clock::now_ns(), counters) {
         // Output IDs are checked when the plan is compiled; should one
         // still not build, the frame is dropped, never sent as another ID.
         let id: Option<Id> = if f.extended {
@@ -821,6 +844,61 @@ mod tests {
 
     fn out(tick: u64) -> OutFrame {
         OutFrame { id: 0x0CFF_3080, extended: true, len: 8, data: [0; 8], tick, period_ticks: 10 }
+    }
+
+    #[test]
+    fn a_wake_later_than_a_period_makes_the_caught_up_frames_stale_at_once() {
+        let cfg = crate::config::Config::load_with_env(None, std::iter::empty()).expect("config");
+        let plan = Plan::compile(&cfg).expect("plan");
+        let period_ns = u64::from(plan.period_us) * 1000;
+        let (mut body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, 1_000_000_000, 0);
+        let tick = |index, catch_up, wake_latency_ns| rt::LoopTick {
+            index,
+            catch_up,
+            wake_latency_ns,
+            missed_total: 0,
+        };
+        let mut frame = [0u8; 64];
+        let n = plan.channels[0].input_frame(500.0, 0, &mut frame);
+        let (id, ext) = (plan.channels[0].route.id, plan.channels[0].route.extended);
+        ports.inputs.publish(0, 1_000_000_000, id, ext, &frame[..n]);
+        for k in 0..100 {
+            let _ = body.tick(tick(k, false, 20_000));
+        }
+        let normal: Vec<TxFrame> = std::iter::from_fn(|| ports.out.pop().ok()).collect();
+        assert!(
+            normal.iter().all(|f| f.expires_ns
+                == 1_000_000_000 + (f.frame.tick + u64::from(f.frame.period_ticks)) * period_ns)
+        );
+        // A 600 ms late wake: ticks 100..700 stepped through, then 700 on time.
+        for k in 100..700 {
+            let _ = body.tick(tick(k, true, 600_000_000));
+        }
+        // Stepping them took 4 ms: the next wake catches up 4 more ticks.
+        for k in 700..704 {
+            let _ = body.tick(tick(k, true, 4_000_000));
+        }
+        let _ = body.tick(tick(704, false, 20_000));
+        let caught_up: Vec<TxFrame> = std::iter::from_fn(|| ports.out.pop().ok()).collect();
+        for f in &caught_up {
+            let ten_ms = f.frame.period_ticks == 10;
+            if f.frame.tick < 704 && ten_ms {
+                assert_eq!(f.expires_ns, 0, "tick {}: stale at once", f.frame.tick);
+            } else {
+                assert!(f.expires_ns > 0, "tick {} (period {}) is kept", f.frame.tick, f.frame.period_ticks);
+            }
+        }
+        for k in 705..=710 {
+            let _ = body.tick(tick(k, false, 20_000));
+        }
+        let current: Vec<TxFrame> = std::iter::from_fn(|| ports.out.pop().ok()).collect();
+        assert!(current.iter().any(|f| f.frame.tick == 710 && f.expires_ns > 0), "the current frames go out");
+        // A 1.5 ms late wake keeps its caught-up frames: less than a period old.
+        for k in 711..=720 {
+            let _ = body.tick(tick(k, true, 1_500_000));
+        }
+        let short: Vec<TxFrame> = std::iter::from_fn(|| ports.out.pop().ok()).collect();
+        assert!(short.iter().any(|f| f.frame.tick == 720 && f.expires_ns > 0), "{short:?}");
     }
 
     #[test]
