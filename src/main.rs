@@ -56,12 +56,14 @@ enum Command {
         #[arg(long)]
         record: Option<PathBuf>,
     },
-    /// The estimator on a candump -L log, in virtual time, as fast as it can.
+    /// The estimator on a candump -L log, in virtual time, as fast as it can;
+    /// prints a summary of what it read, used, skipped and wrote on stderr.
     Replay {
         /// Configuration file (default: the bundled one).
         #[arg(long)]
         config: Option<PathBuf>,
-        /// candump -L log to replay (default: the bundled demo log).
+        /// candump -L log to replay, streamed: `.gz` and `.zst` are
+        /// decompressed, `-` is standard input (default: the bundled demo log).
         input: Option<PathBuf>,
         /// Write the estimator's frames here as a candump -L log (`-`: stdout).
         #[arg(short = 'o', long = "output")]
@@ -76,6 +78,8 @@ enum Command {
         /// (e.g. EPB_TestRig.TR_ChamberPressure).
         #[arg(long, value_name = "MESSAGE.SIGNAL")]
         measured: Option<String>,
+        #[command(flatten)]
+        log: LogArgs,
     },
     /// The real 1 ms loop on synthetic input, no CAN; reports wake latency
     /// percentiles and misses as cyclictest does.
@@ -109,9 +113,11 @@ enum Command {
         /// Write an SVG of measured against estimated pressure, before and after.
         #[arg(long)]
         plot: Option<PathBuf>,
-        /// candump -L logs of the manoeuvres.
+        /// candump -L logs of the manoeuvres (`.gz`, `.zst` too).
         #[arg(required = true)]
         logs: Vec<PathBuf>,
+        #[command(flatten)]
+        log: LogArgs,
     },
     /// Load the configuration and DBC, print the resolved plan.
     CheckConfig {
@@ -119,6 +125,29 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+}
+
+/// How `replay` and `calibrate` read logs.
+#[derive(clap::Args)]
+struct LogArgs {
+    /// The channel's interface: input is taken only from frames logged on
+    /// it, and output frames carry it (default: [can] interface).
+    #[arg(long, value_name = "IF")]
+    interface: Option<String>,
+    /// Read the log's LOGGED interface as CONF, the channel's (canplayer's
+    /// form, e.g. --map can0=can1); repeatable. Then only mapped interfaces
+    /// are read.
+    #[arg(long, value_name = "CONF=LOGGED", value_parser = service::replay::parse_map)]
+    map: Vec<(String, String)>,
+    /// Skip and count lines that are not candump -L instead of stopping.
+    #[arg(long)]
+    lenient: bool,
+}
+
+impl LogArgs {
+    fn options(self) -> service::replay::LogOptions {
+        service::replay::LogOptions { interface: self.interface, map: self.map, lenient: self.lenient }
+    }
 }
 
 fn main() -> ExitCode {
@@ -169,23 +198,22 @@ fn dispatch(command: Command) -> Result<(), CliError> {
                 plot,
             })
         }
-        Command::Replay { config, input, output, csv, plot, measured } => {
-            let residual_input = input.clone().zip(measured.clone());
-            let args =
-                service::replay::ReplayArgs { config: config.clone(), input, output, csv, plot, measured };
-            service::replay::run(&args)?;
-            match residual_input {
-                Some((input, measured)) => {
-                    service::calibrate::residuals(config.as_deref(), &input, &measured)
-                }
-                None if args.measured.is_some() => Err(CliError::usage(
-                    "replay --measured needs an INPUT log that carries the measured signal",
-                )),
-                None => Ok(()),
-            }
+        Command::Replay { config, input, output, csv, plot, measured, log } => {
+            let args = service::replay::ReplayArgs {
+                config,
+                input,
+                output,
+                csv,
+                plot,
+                measured,
+                log: log.options(),
+            };
+            let summary = service::replay::run(&args)?;
+            eprintln!("epb-estimator: replay of {summary}");
+            Ok(())
         }
         Command::CheckConfig { config } => service::check_config(config.as_deref()),
-        Command::Calibrate { config, measured, fit, output, plot, logs } => {
+        Command::Calibrate { config, measured, fit, output, plot, logs, log } => {
             service::calibrate::run(&service::calibrate::CalibrateArgs {
                 config,
                 measured,
@@ -193,6 +221,7 @@ fn dispatch(command: Command) -> Result<(), CliError> {
                 output,
                 plot,
                 logs,
+                log: log.options(),
             })
         }
         Command::Latency { config, seconds, json } => {

@@ -27,7 +27,7 @@ mod space;
 pub use fit::fit;
 pub use plot::write_plot;
 pub use report::{FitReport, FittedKey};
-pub use residuals::{ResidualReport, Stats, residual_report};
+pub use residuals::{ResidualReport, RunningStats, Stats, residual_report};
 
 use crate::error::{CliError, exit};
 use crate::model::ParamError;

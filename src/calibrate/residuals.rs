@@ -54,16 +54,41 @@ pub struct Stats {
 
 impl Stats {
     pub fn of(residuals: &[f64]) -> Stats {
-        let count = residuals.len();
-        if count == 0 {
-            return Stats { count, rms_kpa: f64::NAN, max_abs_kpa: f64::NAN, mean_kpa: f64::NAN };
+        let mut s = RunningStats::default();
+        residuals.iter().for_each(|&r| s.push(r));
+        s.stats()
+    }
+}
+
+/// [`Stats`] of residuals that come one at a time (`replay --measured`
+/// streams a log), in constant memory; the same numbers as [`Stats::of`]
+/// of the same residuals in the same order, bit for bit.
+#[derive(Clone, Debug, Default)]
+pub struct RunningStats {
+    count: usize,
+    sum: f64,
+    sum_sq: f64,
+    max_abs: f64,
+}
+
+impl RunningStats {
+    pub fn push(&mut self, r: f64) {
+        self.count += 1;
+        self.sum += r;
+        self.sum_sq += r * r;
+        self.max_abs = self.max_abs.max(r.abs());
+    }
+
+    pub fn stats(&self) -> Stats {
+        if self.count == 0 {
+            return Stats { count: 0, rms_kpa: f64::NAN, max_abs_kpa: f64::NAN, mean_kpa: f64::NAN };
         }
-        let n = count as f64;
+        let n = self.count as f64;
         Stats {
-            count,
-            rms_kpa: (residuals.iter().map(|r| r * r).sum::<f64>() / n).sqrt(),
-            max_abs_kpa: residuals.iter().fold(0.0, |a, r| a.max(r.abs())),
-            mean_kpa: residuals.iter().sum::<f64>() / n,
+            count: self.count,
+            rms_kpa: (self.sum_sq / n).sqrt(),
+            max_abs_kpa: self.max_abs,
+            mean_kpa: self.sum / n,
         }
     }
 }

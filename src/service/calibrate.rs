@@ -1,17 +1,20 @@
 //! `calibrate` and `replay --measured`: logs that carry the EPB pressure and
-//! a measured chamber pressure become [`Manoeuvre`]s on the model's time base
-//! (through the same replay engine), then a fit or a residual report.
+//! a measured chamber pressure, replayed through the same engine. For a fit,
+//! each log becomes a [`Manoeuvre`] on the model's time base (the fit needs
+//! every tick); `replay --measured` only reports residuals, accumulated
+//! tick by tick in the replay's one pass ([`ResidualObserver`]).
 
 use std::path::PathBuf;
 
-use crate::calibrate::{self, Manoeuvre};
+use crate::calibrate::{self, Manoeuvre, ResidualReport, RunningStats};
 use crate::can::codec::{SignalPlan, j1939_pgn};
-use crate::can::log::LogFrame;
+use crate::can::log::{LogFrame, LogReader};
 use crate::can::plan::Plan;
 use crate::config::Config;
 use crate::error::CliError;
+use crate::model::{Model, State};
 use crate::service::engine::Engine;
-use crate::service::replay::{Observer, read_log, replay_log};
+use crate::service::replay::{Interfaces, LogOptions, Observer, open_input, replay_log};
 
 pub struct CalibrateArgs {
     pub config: Option<PathBuf>,
@@ -20,6 +23,8 @@ pub struct CalibrateArgs {
     pub output: Option<PathBuf>,
     pub plot: Option<PathBuf>,
     pub logs: Vec<PathBuf>,
+    /// How the logs' interfaces and malformed lines are taken.
+    pub log: LogOptions,
 }
 
 /// The measured signal named `MESSAGE.SIGNAL`, and how to recognise its frames.
@@ -80,20 +85,26 @@ impl Observer for Collector<'_> {
     }
 }
 
-/// Replays each log and returns its manoeuvre.
+/// Replays each log (streamed) and returns its manoeuvre.
 pub fn load_manoeuvres(
     plan: &Plan,
     measured: &Measured,
     logs: &[PathBuf],
+    interfaces: &Interfaces,
+    lenient: bool,
 ) -> Result<Vec<Manoeuvre>, CliError> {
     let mut out = Vec::with_capacity(logs.len());
     for path in logs {
-        let (name, bytes) = read_log(Some(path))?;
+        let input = open_input(Some(path))?;
+        let name = input.name.clone();
         let mut c = Collector {
             measured,
             m: Manoeuvre { name: name.clone(), epb_kpa: Vec::new(), measured_kpa: Vec::new() },
         };
-        replay_log(plan.clone(), &name, &bytes, &mut |_, _, _| Ok(()), &mut c, &mut |_| {})?;
+        let mut reader = LogReader::new(&name, input.reader).lenient(lenient);
+        let summary =
+            replay_log(plan.clone(), interfaces, &mut reader, &mut |_, _, _| Ok(()), &mut c, &mut |_| {})?;
+        eprintln!("epb-estimator: calibrate: {summary}");
         c.m.measured_kpa.truncate(c.m.epb_kpa.len());
         if c.m.measured_count() == 0 {
             return Err(CliError::data(format!("{name}: no valid {} in the log", measured.signal.name())));
@@ -101,6 +112,82 @@ pub fn load_manoeuvres(
         out.push(c.m);
     }
     Ok(out)
+}
+
+/// `replay --measured`: the residuals of the configured model against the
+/// measured signal, in constant memory. The numbers are those of
+/// [`calibrate::residual_report`] on the log's manoeuvre: the model runs
+/// from the initial state of the first tick's EPB pressure on the EPB
+/// pressure of every tick, and at each tick that a measurement arrived at
+/// (the last one, if several) its chamber pressure before the step is
+/// compared with it.
+pub struct ResidualObserver {
+    measured: Measured,
+    model: Option<Model>,
+    state: Option<State>,
+    /// The newest measurement and the tick it belongs to.
+    pending: Option<(u64, f64)>,
+    tick: u64,
+    stats: RunningStats,
+}
+
+impl ResidualObserver {
+    pub fn new(plan: &Plan, spec: &str) -> Result<ResidualObserver, CliError> {
+        Ok(ResidualObserver {
+            measured: Measured::lookup(plan, spec)?,
+            model: Model::new(&plan.channels[0].params).ok(),
+            state: None,
+            pending: None,
+            tick: 0,
+            stats: RunningStats::default(),
+        })
+    }
+
+    /// The report, or an error when the log carried no valid measurement.
+    pub fn report(&self, name: &str) -> Result<ResidualReport, CliError> {
+        let stats = self.stats.stats();
+        if stats.count == 0 {
+            return Err(CliError::data(format!(
+                "{name}: no valid {} in the log",
+                self.measured.signal.name()
+            )));
+        }
+        Ok(ResidualReport { per_manoeuvre: vec![(name.to_string(), stats.clone())], overall: stats })
+    }
+}
+
+impl Observer for ResidualObserver {
+    fn tick(&mut self, _t_us: u64, engine: &Engine) {
+        let p_epb_kpa = engine.view(0).p_epb_kpa;
+        let measured = match self.pending {
+            Some((tick, v)) if tick == self.tick => {
+                self.pending = None;
+                Some(v)
+            }
+            _ => None,
+        };
+        self.tick += 1;
+        let Some(model) = &self.model else {
+            // Parameters that do not validate: NaN, as residual_report gives.
+            if measured.is_some() {
+                self.stats.push(f64::NAN);
+            }
+            return;
+        };
+        let state = self.state.get_or_insert_with(|| model.initial_state(p_epb_kpa));
+        if let Some(v) = measured {
+            self.stats.push(model.estimate(state).p_chamber_kpa - v);
+        }
+        model.tick(state, p_epb_kpa);
+    }
+
+    fn frame(&mut self, f: &LogFrame, tick: u64) {
+        if self.measured.matches(f)
+            && let Ok(v) = self.measured.signal.decode_checked(f.payload())
+        {
+            self.pending = Some((tick, v));
+        }
+    }
 }
 
 fn spinner() -> Option<indicatif::ProgressBar> {
@@ -119,8 +206,9 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
     if args.logs.is_empty() {
         return Err(CliError::usage("calibrate: give at least one LOG"));
     }
+    let interfaces = Interfaces::resolve(&config, &args.log)?;
     let measured = Measured::lookup(&plan, &args.measured)?;
-    let data = load_manoeuvres(&plan, &measured, &args.logs)?;
+    let data = load_manoeuvres(&plan, &measured, &args.logs, &interfaces, args.log.lenient)?;
     let keys = match &args.fit {
         Some(list) => list.split(',').map(|k| k.trim().to_string()).filter(|k| !k.is_empty()).collect(),
         None => calibrate::default_fit_keys(),
@@ -145,19 +233,5 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
     if let Some(path) = &args.plot {
         calibrate::write_plot(path, &data, &base, &report.params).map_err(CliError::io)?;
     }
-    Ok(())
-}
-
-/// `replay --measured`: the residuals of the configured model on one log.
-pub fn residuals(
-    config: Option<&std::path::Path>,
-    input: &std::path::Path,
-    spec: &str,
-) -> Result<(), CliError> {
-    let config = Config::load(config).map_err(super::config_error)?;
-    let plan = super::compile_plan(&config)?;
-    let measured = Measured::lookup(&plan, spec)?;
-    let data = load_manoeuvres(&plan, &measured, &[input.to_path_buf()])?;
-    print!("{}", calibrate::residual_report(&plan.channels[0].params, &data));
     Ok(())
 }

@@ -49,6 +49,80 @@ fn thin(points: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
     out
 }
 
+/// A trace of any length kept in a bounded number of points while it is
+/// made (`replay --plot` of an hours-long log): the lowest and highest
+/// sample of each bucket of consecutive samples, so that steps and peaks
+/// survive, with the buckets' width doubling (neighbours merged) whenever
+/// they fill. At most `2 × buckets + 2` points, whatever the length.
+#[derive(Clone, Debug)]
+pub struct Decimator {
+    /// Samples per bucket.
+    width: u64,
+    buckets: usize,
+    done: Vec<[(f64, f64); 2]>,
+    current: Option<[(f64, f64); 2]>,
+    in_current: u64,
+}
+
+impl Decimator {
+    pub fn new(buckets: usize) -> Decimator {
+        // An even count, so that merging pairs leaves no bucket alone.
+        let buckets = buckets.max(2) & !1;
+        Decimator { width: 1, buckets, done: Vec::with_capacity(buckets), current: None, in_current: 0 }
+    }
+
+    pub fn push(&mut self, t: f64, y: f64) {
+        let p = (t, y);
+        self.current = Some(match self.current {
+            None => [p, p],
+            Some([lo, hi]) => [lower(lo, p), higher(hi, p)],
+        });
+        self.in_current += 1;
+        if self.in_current < self.width {
+            return;
+        }
+        if let Some(b) = self.current.take() {
+            self.done.push(b);
+        }
+        self.in_current = 0;
+        if self.done.len() >= self.buckets {
+            // Neighbours merged in place: bucket i/2 of the wider ones.
+            for i in (0..self.done.len()).step_by(2) {
+                let a = self.done[i];
+                self.done[i / 2] = match self.done.get(i + 1) {
+                    Some(b) => [lower(a[0], b[0]), higher(a[1], b[1])],
+                    None => a,
+                };
+            }
+            self.done.truncate(self.done.len().div_ceil(2));
+            self.width *= 2;
+        }
+    }
+
+    /// The kept points in time order.
+    pub fn points(&self) -> Vec<(f64, f64)> {
+        let mut out = Vec::with_capacity(2 * self.done.len() + 2);
+        for [lo, hi] in self.done.iter().chain(self.current.as_ref()) {
+            let (a, b) = if lo.0 <= hi.0 { (lo, hi) } else { (hi, lo) };
+            out.push(*a);
+            if b != a {
+                out.push(*b);
+            }
+        }
+        out
+    }
+}
+
+/// The lower of two points by value, the earlier on a tie.
+fn lower(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
+    if b.1.total_cmp(&a.1).is_lt() { b } else { a }
+}
+
+/// The higher of two points by value, the earlier on a tie.
+fn higher(a: (f64, f64), b: (f64, f64)) -> (f64, f64) {
+    if b.1.total_cmp(&a.1).is_gt() { b } else { a }
+}
+
 /// Writes `panels` stacked in one SVG file.
 pub fn write_svg(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> Result<(), String> {
     let heights: Vec<u32> = panels.iter().enumerate().map(|(i, _)| if i == 0 { 420 } else { 220 }).collect();
@@ -133,4 +207,36 @@ pub fn write_svg(path: &Path, title: &str, x_label: &str, panels: &[Panel]) -> R
     }
     root.present().map_err(|e| fail(&e))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_decimated_trace_is_bounded_and_keeps_its_peaks() {
+        let mut d = Decimator::new(100);
+        let n = 1_000_003u64;
+        for k in 0..n {
+            // A slow ramp with one spike up and one down.
+            let y = match k {
+                500_000 => 1e6,
+                700_001 => -1e6,
+                _ => k as f64 * 1e-3,
+            };
+            d.push(k as f64, y);
+        }
+        let p = d.points();
+        assert!(p.len() <= 202, "{}", p.len());
+        assert!(p.windows(2).all(|w| w[0].0 < w[1].0), "time order");
+        assert!(p.contains(&(500_000.0, 1e6)) && p.contains(&(700_001.0, -1e6)));
+        assert_eq!(p.first(), Some(&(0.0, 0.0)));
+        assert_eq!(p.last().map(|l| l.0), Some((n - 1) as f64));
+        // A short trace is kept whole.
+        let mut d = Decimator::new(100);
+        for k in 0..50 {
+            d.push(f64::from(k), f64::from(k % 7));
+        }
+        assert_eq!(d.points().len(), 50);
+    }
 }

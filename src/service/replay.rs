@@ -1,17 +1,27 @@
 //! `replay`: the engine on a candump `-L` log in virtual time, as fast as it
-//! can. Model time starts at the first input frame; a frame stamped t is
-//! used from the first tick at or after t; an output frame stamped t_k
-//! carries the state at t_k. The same input always gives the same output,
-//! byte for byte.
+//! can, in one streaming pass. Model time starts at the first input frame; a
+//! frame stamped t is used from the first tick at or after t; an output
+//! frame stamped t_k carries the state at t_k. The same input always gives
+//! the same output, byte for byte.
+//!
+//! Input is taken only from the frames logged on the channel's interface
+//! (`[can] interface`, `--interface`), or on the log's interfaces that
+//! `--map CONF=LOGGED` reads as it; output frames carry the channel's
+//! interface name, as `run` would send them. Memory does not grow with the
+//! log: the reader streams, the CSV and candump output are written as they
+//! come, the plot keeps decimated traces and `--measured` accumulates its
+//! residual statistics tick by tick.
 
-use std::io::Write;
+use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 
-use crate::can::log::{LogFrame, LogReader, write_frame};
+use crate::can::log::{LineCounts, LogFrame, LogInput, LogReader, MAX_INTERFACES, open_log, write_frame};
 use crate::can::plan::Plan;
 use crate::config::Config;
 use crate::error::CliError;
 use crate::service::engine::{Engine, LoopHealth, OutFrame};
+use crate::service::plot::Decimator;
+use crate::service::simulate::PlotTraces;
 use crate::service::trace;
 
 /// The bundled demo log: EPB_Status every 10 ms among unrelated traffic,
@@ -22,6 +32,10 @@ pub const DEMO_LOG_NAME: &str = "<bundled>/logs/demo.log";
 /// The longest gap between frames that `replay` steps through.
 const MAX_GAP_US: u64 = 3600 * 1_000_000;
 
+/// Buckets per plotted trace: at most twice as many points, whatever the
+/// log's length (the plot thins to 4000 points anyway).
+const PLOT_BUCKETS: usize = 2000;
+
 pub struct ReplayArgs {
     pub config: Option<PathBuf>,
     pub input: Option<PathBuf>,
@@ -30,23 +44,181 @@ pub struct ReplayArgs {
     pub plot: Option<PathBuf>,
     /// `MESSAGE.SIGNAL` of a measured chamber pressure for residuals.
     pub measured: Option<String>,
+    /// How the log's interfaces are read.
+    pub log: LogOptions,
 }
 
-/// What a replay produced, for the caller and the tests.
+/// How logs are read, for `replay` and `calibrate`.
+#[derive(Clone, Debug, Default)]
+pub struct LogOptions {
+    /// `--interface IF`: the channel's interface instead of `[can] interface`.
+    pub interface: Option<String>,
+    /// `--map CONF=LOGGED`, in the order given.
+    pub map: Vec<(String, String)>,
+    /// `--lenient`: lines that are not candump `-L` are skipped and counted.
+    pub lenient: bool,
+}
+
+/// Parses a `--map CONF=LOGGED` value (canplayer's form: the log's LOGGED
+/// interface read as CONF).
+pub fn parse_map(value: &str) -> Result<(String, String), String> {
+    match value.split_once('=') {
+        Some((conf, logged)) if valid_interface_name(conf) && valid_interface_name(logged) => {
+            Ok((conf.to_string(), logged.to_string()))
+        }
+        _ => Err(format!("`{value}` is not CONF=LOGGED (two interface names, as canplayer takes them)")),
+    }
+}
+
+/// A name that a candump line can carry: not empty, no blanks or controls.
+fn valid_interface_name(name: &str) -> bool {
+    !name.is_empty() && !name.chars().any(|c| c.is_whitespace() || c.is_control())
+}
+
+/// Which of a log's interfaces are the channel's.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Interfaces {
+    /// The channel's interface: `[can] interface`, or `--interface`. Output
+    /// frames are written under this name, as `run` would send them.
+    pub channel: String,
+    /// The names in the log whose frames are read as the channel's: the
+    /// channel's own name, or what `--map` gives for it (then only those,
+    /// as with canplayer: a mapped log's own `can0` is not read as can0
+    /// unless `--map can0=can0` says so too).
+    pub logged: Vec<String>,
+}
+
+impl Interfaces {
+    /// The log's `name` read as itself.
+    pub fn same(name: &str) -> Interfaces {
+        Interfaces { channel: name.to_string(), logged: vec![name.to_string()] }
+    }
+
+    /// From the configuration and the command line.
+    pub fn resolve(config: &Config, opts: &LogOptions) -> Result<Interfaces, CliError> {
+        let channel = match &opts.interface {
+            Some(name) if !valid_interface_name(name) => {
+                return Err(CliError::usage(format!(
+                    "--interface `{name}`: an interface name has no blanks or control characters"
+                )));
+            }
+            Some(name) => name.clone(),
+            None if !valid_interface_name(&config.can.interface) => {
+                return Err(CliError::config(format!(
+                    "{}: [can] interface `{}`: an interface name has no blanks or control characters",
+                    config.origin, config.can.interface
+                )));
+            }
+            None => config.can.interface.clone(),
+        };
+        let mut logged = Vec::new();
+        for (conf, log) in &opts.map {
+            if *conf != channel {
+                return Err(CliError::usage(format!(
+                    "--map {conf}={log}: {conf} is not the channel's interface {channel} \
+                     (`[can] interface`, or --interface): give --map {channel}={log}"
+                )));
+            }
+            if !logged.contains(log) {
+                logged.push(log.clone());
+            }
+        }
+        if logged.is_empty() {
+            logged.push(channel.clone());
+        }
+        Ok(Interfaces { channel, logged })
+    }
+
+    fn describe_logged(&self) -> String {
+        if self.logged == [self.channel.clone()] {
+            format!("interface {}", self.channel)
+        } else {
+            format!("interface {} (read as {} by --map)", self.logged.join(", "), self.channel)
+        }
+    }
+}
+
+/// What a replay read and produced: the summary `replay` prints, and what
+/// the tests check.
 #[derive(Debug, Default, Clone)]
 pub struct ReplaySummary {
+    /// The log's name.
+    pub name: String,
+    /// Classic data frames read from the log, on every interface.
     pub frames_in: u64,
+    /// Input frames of the channel's interface offered to the engine.
     pub input_frames: u64,
+    /// Of those, rejected by a channel.
     pub rejected: u64,
     pub ticks: u64,
     pub frames_out: u64,
+    /// Every line of the log by kind, skipped ones included.
+    pub lines: LineCounts,
+    /// Input frames logged on interfaces that are not the channel's, not
+    /// used: per interface, in the order they appeared.
+    pub other_interface_inputs: Vec<(String, u64)>,
+    /// The channel's interface.
+    pub interface: String,
+}
+
+impl ReplaySummary {
+    /// Input frames on other interfaces, all together.
+    pub fn other_interface_total(&self) -> u64 {
+        self.other_interface_inputs.iter().map(|(_, n)| n).sum()
+    }
+}
+
+impl std::fmt::Display for ReplaySummary {
+    /// One paragraph: what was read, used and written, and every kind of
+    /// line skipped, each with its count.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let l = &self.lines;
+        write!(
+            f,
+            "{}: {} frames read, {} input frames used on {} ({} rejected), {} ticks, {} frames written; \
+             skipped {} remote, {} error, {} CAN FD, {} CAN XL frames, {} input frames on other interfaces",
+            self.name,
+            self.frames_in,
+            self.input_frames,
+            self.interface,
+            self.rejected,
+            self.ticks,
+            self.frames_out,
+            l.remote,
+            l.error,
+            l.fd,
+            l.xl,
+            self.other_interface_total(),
+        )?;
+        if !self.other_interface_inputs.is_empty() {
+            let each: Vec<String> =
+                self.other_interface_inputs.iter().map(|(d, n)| format!("{d} {n}")).collect();
+            write!(f, " ({})", each.join(", "))?;
+        }
+        write!(f, ", {} malformed lines", l.malformed)?;
+        if let Some(line) = l.first_malformed {
+            write!(f, " (--lenient; the first at {}:{line})", self.name)?;
+        }
+        if l.raw_dlc > 0 {
+            write!(f, "; {} frames read had a raw DLC above 8", l.raw_dlc)?;
+        }
+        if l.drop_notices > 0 {
+            write!(
+                f,
+                "; candump reported {} frames dropped by the capture ({} DROPCOUNT lines)",
+                l.dropped_frames, l.drop_notices
+            )?;
+        }
+        write!(f, ".")
+    }
 }
 
 /// The per-tick observer of a replay: the engine before each step.
 pub trait Observer {
     fn tick(&mut self, t_us: u64, engine: &Engine);
-    /// Every frame of the log from the first input on, at the tick `tick`
-    /// it is applied at (before [`Observer::tick`] of that tick).
+    /// Every frame of the channel's interface from the first input on, at
+    /// the tick `tick` it is applied at (before [`Observer::tick`] of that
+    /// tick).
     fn frame(&mut self, _frame: &LogFrame, _tick: u64) {}
 }
 
@@ -54,39 +226,81 @@ impl Observer for () {
     fn tick(&mut self, _: u64, _: &Engine) {}
 }
 
-/// Replays `log` through the engine, writing output frames to `out`.
-pub fn replay_log(
+/// Two observers, in order.
+impl<A: Observer, B: Observer> Observer for (A, B) {
+    fn tick(&mut self, t_us: u64, engine: &Engine) {
+        self.0.tick(t_us, engine);
+        self.1.tick(t_us, engine);
+    }
+    fn frame(&mut self, frame: &LogFrame, tick: u64) {
+        self.0.frame(frame, tick);
+        self.1.frame(frame, tick);
+    }
+}
+
+impl<O: Observer> Observer for Option<O> {
+    fn tick(&mut self, t_us: u64, engine: &Engine) {
+        if let Some(o) = self {
+            o.tick(t_us, engine);
+        }
+    }
+    fn frame(&mut self, frame: &LogFrame, tick: u64) {
+        if let Some(o) = self {
+            o.frame(frame, tick);
+        }
+    }
+}
+
+/// Replays the log of `reader` through the engine, writing output frames
+/// to `out` under the channel's interface name. `progress` is called about
+/// every MiB of log with the bytes read so far.
+pub fn replay_log<R: BufRead>(
     plan: Plan,
-    name: &str,
-    log: &[u8],
+    interfaces: &Interfaces,
+    reader: &mut LogReader<R>,
     out: &mut dyn FnMut(u64, &str, &OutFrame) -> std::io::Result<()>,
     observer: &mut dyn Observer,
-    progress: &mut dyn FnMut(usize),
+    progress: &mut dyn FnMut(u64),
 ) -> Result<ReplaySummary, CliError> {
+    let name = reader.name().to_string();
     let period_us = u64::from(plan.period_us);
     let mut engine = Engine::new(plan);
-    let mut reader = LogReader::new(name, log);
-    let mut summary = ReplaySummary::default();
-    let mut pending: Option<LogFrame> = None;
+    let mut summary =
+        ReplaySummary { name: name.clone(), interface: interfaces.channel.clone(), ..Default::default() };
     let mut t0: Option<u64> = None;
     let mut write_error: Option<std::io::Error> = None;
-    let mut device = String::new();
-    let mut next_progress = 0usize;
-    loop {
-        // Find the first input frame: model time starts there.
-        let frame = match pending.take() {
-            Some(f) => Some(f),
-            None => reader.next_frame().map_err(|e| CliError::data(e.to_string()))?,
-        };
-        let Some(frame) = frame else { break };
+    let device = interfaces.channel.as_str();
+    let mut next_progress = 0u64;
+    // The reader's indices of the interfaces read as the channel's, looked
+    // up again whenever it meets a new name (a handful of times per log).
+    let mut wanted: Vec<u16> = Vec::new();
+    let mut known = 0usize;
+    // Input frames on the other interfaces, by the reader's index (the
+    // last slot for names past its table).
+    let mut elsewhere: Vec<u64> = Vec::new();
+    while let Some(frame) = reader.next_frame()? {
         summary.frames_in += 1;
+        if reader.interfaces().len() != known {
+            known = reader.interfaces().len();
+            wanted = interfaces.logged.iter().filter_map(|n| reader.interface_index(n)).collect();
+        }
         let routed = engine.plan().routes(frame.id, frame.extended).next().is_some();
+        if !wanted.contains(&frame.iface) {
+            if routed {
+                let slot = usize::from(frame.iface).min(MAX_INTERFACES);
+                if elsewhere.len() <= slot {
+                    elsewhere.resize(slot + 1, 0);
+                }
+                elsewhere[slot] += 1;
+            }
+            continue;
+        }
         if t0.is_none() {
+            // Model time starts at the first input frame.
             if !routed {
                 continue;
             }
             t0 = Some(frame.t_us);
-            device = reader.device().unwrap_or("can0").to_string();
         }
         let start = t0.unwrap_or(frame.t_us);
         // Every tick of a gap is stepped: a corrupt timestamp years ahead
@@ -103,7 +317,7 @@ pub fn replay_log(
         // Step every tick before the one this frame belongs to.
         let due_tick = frame.t_us.saturating_sub(start).div_ceil(period_us);
         while engine.tick() < due_tick {
-            step(&mut engine, start, period_us, &device, out, observer, &mut summary, &mut write_error);
+            step(&mut engine, start, period_us, device, out, observer, &mut summary, &mut write_error);
         }
         observer.frame(&frame, engine.tick());
         if routed {
@@ -123,17 +337,50 @@ pub fn replay_log(
             return Err(CliError::io(format!("cannot write the output: {e}")));
         }
     }
+    summary.lines = reader.counts().clone();
+    summary.other_interface_inputs = elsewhere
+        .iter()
+        .enumerate()
+        .filter(|(_, n)| **n > 0)
+        .map(|(i, n)| (reader.interface(i as u16).to_string(), *n))
+        .collect();
     let Some(start) = t0 else {
-        return Err(CliError::data(format!("{name}: no input frame of any channel in the log")));
+        return Err(no_input_error(&summary, interfaces, engine.plan(), !wanted.is_empty()));
     };
     // The tick of the last frame is stepped too, so its outputs are sent.
-    step(&mut engine, start, period_us, &device, out, observer, &mut summary, &mut write_error);
+    step(&mut engine, start, period_us, device, out, observer, &mut summary, &mut write_error);
     if let Some(e) = write_error {
         return Err(CliError::io(format!("cannot write the output: {e}")));
     }
-    progress(log.len());
+    progress(reader.position());
     summary.ticks = engine.tick();
     Ok(summary)
+}
+
+/// The end of a log that gave no input: say where the input frames were,
+/// if anywhere, and the `--map` that would read them.
+fn no_input_error(summary: &ReplaySummary, interfaces: &Interfaces, plan: &Plan, appears: bool) -> CliError {
+    let name = &summary.name;
+    let mut others = summary.other_interface_inputs.clone();
+    if others.is_empty() {
+        return CliError::data(format!("{name}: no input frame of any channel in the log"));
+    }
+    // The interface with the most input frames first: the likely one.
+    others.sort_by(|a, b| b.1.cmp(&a.1));
+    let messages: Vec<&str> = plan.channels.iter().map(|c| c.input_message.as_str()).collect();
+    let listed: Vec<String> = others.iter().take(8).map(|(d, n)| format!("{d} ({n} frames)")).collect();
+    let more = if others.len() > 8 { format!(" and {} more", others.len() - 8) } else { String::new() };
+    let where_ = if appears { "has no input frame" } else { "does not appear in the log" };
+    CliError::data(format!(
+        "{name}: {} {where_}, but input frames ({}) were logged on {}{more}: \
+         --map {}={} reads them as {}",
+        interfaces.describe_logged(),
+        messages.join(", "),
+        listed.join(", "),
+        interfaces.channel,
+        others[0].0,
+        interfaces.channel,
+    ))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -159,13 +406,13 @@ fn step(
     });
 }
 
-/// Writes the trace CSV rows and keeps what the plot needs.
+/// Writes the trace CSV rows as they come and keeps the plot's decimated
+/// traces.
 struct TraceObserver {
     csv: Option<Box<dyn Write>>,
     names: Vec<String>,
     t0: Option<u64>,
-    rows: Vec<crate::model::profile::Row>,
-    keep_rows: bool,
+    plot: Option<[Decimator; 4]>,
     error: Option<std::io::Error>,
 }
 
@@ -182,36 +429,46 @@ impl Observer for TraceObserver {
             {
                 self.error = Some(err);
             }
-            if self.keep_rows && ch == 0 {
-                self.rows.push(crate::model::profile::Row { t_s, p_epb_kpa: view.p_epb_kpa, estimate: e });
+            if let Some([epb, pipe, chamber, stroke]) = self.plot.as_mut()
+                && ch == 0
+            {
+                epb.push(t_s, view.p_epb_kpa);
+                pipe.push(t_s, e.p_pipe_kpa);
+                chamber.push(t_s, e.p_chamber_kpa);
+                stroke.push(t_s, e.stroke_mm);
             }
         }
     }
 }
 
-/// Reads a log file, or the bundled demo log when `None`.
-pub fn read_log(input: Option<&Path>) -> Result<(String, std::borrow::Cow<'static, [u8]>), CliError> {
+/// Opens a log file to stream, or the bundled demo log when `None`.
+pub fn open_input(input: Option<&Path>) -> Result<LogInput, CliError> {
     match input {
-        None => Ok((DEMO_LOG_NAME.to_string(), std::borrow::Cow::Borrowed(DEMO_LOG.as_bytes()))),
-        Some(p) => {
-            let bytes = std::fs::read(p)
-                .map_err(|e| CliError::no_input(format!("{}: cannot read: {e}", p.display())))?;
-            Ok((p.display().to_string(), std::borrow::Cow::Owned(bytes)))
-        }
+        None => Ok(LogInput::from_static(DEMO_LOG_NAME, DEMO_LOG.as_bytes())),
+        Some(p) => open_log(p),
     }
 }
 
 pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
     let config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
     let plan = super::compile_plan(&config)?;
-    let (name, log) = read_log(args.input.as_deref())?;
+    let interfaces = Interfaces::resolve(&config, &args.log)?;
+    if args.measured.is_some() && args.input.is_none() {
+        return Err(CliError::usage("replay --measured needs an INPUT log that carries the measured signal"));
+    }
+    let mut residuals = match &args.measured {
+        Some(spec) => Some(super::calibrate::ResidualObserver::new(&plan, spec)?),
+        None => None,
+    };
+    let input = open_input(args.input.as_deref())?;
+    let name = input.name.clone();
     let params0 = plan.channels[0].params.clone();
     let names: Vec<String> = plan.channels.iter().map(|c| c.name.clone()).collect();
     let io_err = |path: &Path| {
         let path = path.display().to_string();
         move |e: std::io::Error| CliError::io(format!("{path}: cannot write: {e}"))
     };
-    let mut csv = match &args.csv {
+    let csv = match &args.csv {
         Some(p) => {
             let mut w = trace::create(p).map_err(io_err(p))?;
             writeln!(w, "{}", trace::HEADER).map_err(io_err(p))?;
@@ -219,14 +476,8 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
         }
         None => None,
     };
-    let mut observer = TraceObserver {
-        csv: csv.take(),
-        names,
-        t0: None,
-        rows: Vec::new(),
-        keep_rows: args.plot.is_some(),
-        error: None,
-    };
+    let plot = args.plot.as_ref().map(|_| std::array::from_fn(|_| Decimator::new(PLOT_BUCKETS)));
+    let mut observer = TraceObserver { csv, names, t0: None, plot, error: None };
     let mut output: Option<Box<dyn Write>> = match &args.output {
         Some(p) => Some(trace::create(p).map_err(io_err(p))?),
         None => None,
@@ -237,13 +488,18 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
             None => Ok(()),
         }
     };
-    let bar = super::progress_bar(log.len() as u64, &name);
-    let mut progress = |pos: usize| {
+    let bar = super::progress_bar(input.size, &name);
+    let bytes_read = input.progress();
+    let mut progress = |_: u64| {
         if let Some(b) = &bar {
-            b.set_position(pos as u64);
+            b.set_position(bytes_read());
         }
     };
-    let summary = replay_log(plan, &name, &log, &mut out, &mut observer, &mut progress)?;
+    let mut reader = LogReader::new(&name, input.reader).lenient(args.log.lenient);
+    let summary = {
+        let mut both = (&mut observer, residuals.as_mut());
+        replay_log(plan, &interfaces, &mut reader, &mut out, &mut both, &mut progress)?
+    };
     if let Some(b) = bar {
         b.finish_and_clear();
     }
@@ -261,8 +517,26 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
         let p = args.csv.as_deref().unwrap_or(Path::new("-"));
         w.flush().map_err(io_err(p))?;
     }
-    if let Some(p) = &args.plot {
-        super::simulate::write_plot(p, &format!("replay of {name}"), &params0, &observer.rows)?;
+    if let (Some(p), Some([epb, pipe, chamber, stroke])) = (&args.plot, &observer.plot) {
+        let traces = PlotTraces {
+            epb: epb.points(),
+            pipe: pipe.points(),
+            chamber: chamber.points(),
+            stroke: stroke.points(),
+        };
+        super::simulate::write_plot_traces(p, &format!("replay of {name}"), &params0, traces)?;
+    }
+    if let Some(r) = residuals {
+        print!("{}", r.report(&name)?);
     }
     Ok(summary)
+}
+
+impl<O: Observer + ?Sized> Observer for &mut O {
+    fn tick(&mut self, t_us: u64, engine: &Engine) {
+        (**self).tick(t_us, engine);
+    }
+    fn frame(&mut self, frame: &LogFrame, tick: u64) {
+        (**self).frame(frame, tick);
+    }
 }

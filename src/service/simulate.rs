@@ -71,19 +71,41 @@ pub fn write_plot(
     params: &ModelParams,
     rows: &[Row],
 ) -> Result<(), CliError> {
-    let series = |name: &str, color, f: &dyn Fn(&Row) -> f64| plot::Series {
-        name: name.to_string(),
-        color,
-        points: rows.iter().map(|r| (r.t_s, f(r))).collect(),
-        dashed: false,
+    let trace = |f: &dyn Fn(&Row) -> f64| rows.iter().map(|r| (r.t_s, f(r))).collect();
+    let traces = PlotTraces {
+        epb: trace(&|r| r.p_epb_kpa),
+        pipe: trace(&|r| r.estimate.p_pipe_kpa),
+        chamber: trace(&|r| r.estimate.p_chamber_kpa),
+        stroke: trace(&|r| r.estimate.stroke_mm),
     };
+    write_plot_traces(path, title, params, traces)
+}
+
+/// The traces of [`write_plot`], as `(t_s, value)` points.
+pub struct PlotTraces {
+    pub epb: Vec<(f64, f64)>,
+    pub pipe: Vec<(f64, f64)>,
+    pub chamber: Vec<(f64, f64)>,
+    pub stroke: Vec<(f64, f64)>,
+}
+
+/// [`write_plot`] of traces kept some other way (`replay` decimates them
+/// as it goes).
+pub fn write_plot_traces(
+    path: &std::path::Path,
+    title: &str,
+    params: &ModelParams,
+    traces: PlotTraces,
+) -> Result<(), CliError> {
+    let series =
+        |name: &str, color, points| plot::Series { name: name.to_string(), color, points, dashed: false };
     let panels = [
         plot::Panel {
             y_label: "pressure (kPa gauge)".into(),
             series: vec![
-                series("EPB (input)", plot::EPB, &|r| r.p_epb_kpa),
-                series("pipe", plot::PIPE, &|r| r.estimate.p_pipe_kpa),
-                series("chamber", plot::CHAMBER, &|r| r.estimate.p_chamber_kpa),
+                series("EPB (input)", plot::EPB, traces.epb),
+                series("pipe", plot::PIPE, traces.pipe),
+                series("chamber", plot::CHAMBER, traces.chamber),
             ],
             guides: vec![
                 (params.threshold_kpa, format!("threshold {} kPa", params.threshold_kpa)),
@@ -92,7 +114,7 @@ pub fn write_plot(
         },
         plot::Panel {
             y_label: "stroke (mm)".into(),
-            series: vec![series("piston stroke", plot::STROKE, &|r| r.estimate.stroke_mm)],
+            series: vec![series("piston stroke", plot::STROKE, traces.stroke)],
             guides: vec![(params.free_stroke_mm, format!("free stroke {} mm", params.free_stroke_mm))],
         },
     ];
