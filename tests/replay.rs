@@ -25,13 +25,13 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use epb_estimator::can::codec::Database;
-use epb_estimator::can::log::write_frame;
+use epb_estimator::can::log::{LogReader, write_frame};
 use epb_estimator::can::plan::Plan;
 use epb_estimator::can::synth::{SynthOptions, demo_options, demo_profile, synth_log};
 use epb_estimator::config::{BUNDLED_DBC, BUNDLED_DBC_NAME, Config};
 use epb_estimator::model::profile::{Profile, simulate};
 use epb_estimator::model::{Estimate, Model, ModelParams};
-use epb_estimator::service::replay::{DEMO_LOG, ReplaySummary, replay_log};
+use epb_estimator::service::replay::{DEMO_LOG, Interfaces, ReplaySummary, replay_log};
 use serde_json::Value;
 
 const PERIOD_US: u64 = 1000;
@@ -81,7 +81,9 @@ fn replay(plan: Plan, log: &str) -> (String, ReplaySummary) {
         let mut sink = |t_us: u64, device: &str, f: &epb_estimator::service::engine::OutFrame| {
             write_frame(&mut out, t_us, device, f.id, f.extended, f.payload())
         };
-        replay_log(plan, "test.log", log.as_bytes(), &mut sink, &mut (), &mut |_| {}).expect("replay")
+        let mut reader = LogReader::new("test.log", log.as_bytes());
+        replay_log(plan, &Interfaces::same("can0"), &mut reader, &mut sink, &mut (), &mut |_| {})
+            .expect("replay")
     };
     (String::from_utf8(out).expect("ASCII log"), summary)
 }

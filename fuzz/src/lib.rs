@@ -12,7 +12,7 @@ use epb_estimator::can::log::{LogReader, write_frame};
 use epb_estimator::can::plan::Plan;
 use epb_estimator::config::{Config, DbcSource};
 use epb_estimator::service::engine::OutFrame;
-use epb_estimator::service::replay::replay_log;
+use epb_estimator::service::replay::{Interfaces, replay_log};
 
 /// Logs spanning more model time than this are not replayed: replay steps
 /// every 1 ms tick of a log, so a timestamp years ahead is a very long run
@@ -30,7 +30,8 @@ fn bundled_plan() -> &'static Plan {
 /// The model time a log spans, from its first frame to its last (as far as
 /// it reads).
 fn span_us(data: &[u8]) -> u64 {
-    let mut reader = LogReader::new("fuzz.log", data);
+    // Lenient, so that it spans what a lenient replay reads past bad lines.
+    let mut reader = LogReader::new("fuzz.log", data).lenient(true);
     let (mut lo, mut hi) = (u64::MAX, 0);
     while let Ok(Some(f)) = reader.next_frame() {
         lo = lo.min(f.t_us);
@@ -45,7 +46,10 @@ fn replay(plan: Plan, log: &[u8]) -> Result<Vec<u8>, String> {
     let mut sink = |t_us: u64, device: &str, f: &OutFrame| {
         write_frame(&mut out, t_us, device, f.id, f.extended, f.payload())
     };
-    let result = replay_log(plan, "fuzz.log", log, &mut sink, &mut (), &mut |_| {});
+    // Lenient or not, by the first byte: both readers' paths get fuzzed.
+    let lenient = log.first().is_some_and(|b| b & 1 == 1);
+    let mut reader = LogReader::new("fuzz.log", log).lenient(lenient);
+    let result = replay_log(plan, &Interfaces::same("can0"), &mut reader, &mut sink, &mut (), &mut |_| {});
     match result {
         Ok(_) => Ok(out),
         Err(e) => Err(e.to_string()),
@@ -66,7 +70,7 @@ pub fn replay_log_bytes(data: &[u8]) {
     match replay(bundled_plan().clone(), data) {
         Ok(out) => {
             // What we write, we read back.
-            let mut reader = LogReader::new("out.log", &out);
+            let mut reader = LogReader::new("out.log", &out[..]);
             while let Some(_frame) = reader.next_frame().expect("replay's output is a candump -L log") {}
         }
         Err(e) => assert_one_line(&e),

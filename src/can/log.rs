@@ -545,6 +545,10 @@ fn parse_frame<'a>(t_us: u64, device: &'a str, frame: &str) -> Result<Parsed<'a>
         return Ok(Parsed::Skip(Skip::Fd));
     }
     if let Some(rtr) = body.strip_prefix(['R', 'r']) {
+        if error {
+            // "There are no ERR frames with RTR" (lib.c).
+            return Err(format!("an error frame `{frame}` cannot be a remote frame"));
+        }
         // `R`, `R0`..`R8`, `R8_9`..`R8_F`.
         let (len, dlc) = rtr.split_once('_').map_or((rtr, None), |(l, d)| (l, Some(d)));
         let len_ok = len.is_empty() || (len.len() == 1 && hex_value(len).is_some_and(|v| v <= 8));
@@ -552,7 +556,7 @@ fn parse_frame<'a>(t_us: u64, device: &'a str, frame: &str) -> Result<Parsed<'a>
         if !(len_ok && dlc_ok) {
             return Err(format!("bad remote frame length `R{rtr}`"));
         }
-        return Ok(Parsed::Skip(if error { Skip::Error } else { Skip::Remote }));
+        return Ok(Parsed::Skip(Skip::Remote));
     }
     let (hex, dlc) = body.split_once('_').map_or((body, None), |(h, d)| (h, Some(d)));
     let mut data = [0u8; 8];
@@ -560,7 +564,8 @@ fn parse_frame<'a>(t_us: u64, device: &'a str, frame: &str) -> Result<Parsed<'a>
     let dlc = match dlc {
         None => len,
         Some(d) => match raw_dlc(d) {
-            Some(d) if len == 8 => d,
+            // The kernel's error frames have no raw DLC.
+            Some(d) if len == 8 && !error => d,
             _ => {
                 return Err(format!(
                     "bad raw DLC `_{d}`: candump writes `_9` to `_F` after eight data bytes"
@@ -822,6 +827,8 @@ mod tests {
             ("(1.000000) can0 123##\n", "flags digit"),
             (&format!("(1.000000) can0 123##1{}\n", "00".repeat(65)), "at most 64"),
             ("(1.000000) can0 20000004##100\n", "cannot be CAN FD"),
+            ("(1.000000) can0 20000004#R\n", "cannot be a remote frame"),
+            ("(1.000000) can0 20000004#0011223344556677_9\n", "bad raw DLC"),
             ("(1.000000) can0 12345#80:00#00\n", "CAN XL header"),
             ("(1.000000) can0 00800#80:00:00000000#00\n", "priority"),
             ("(1.000000) can0 00123#80:00:00000000#\n", "without data"),

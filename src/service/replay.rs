@@ -368,7 +368,11 @@ fn no_input_error(summary: &ReplaySummary, interfaces: &Interfaces, plan: &Plan,
     // The interface with the most input frames first: the likely one.
     others.sort_by(|a, b| b.1.cmp(&a.1));
     let messages: Vec<&str> = plan.channels.iter().map(|c| c.input_message.as_str()).collect();
-    let listed: Vec<String> = others.iter().take(8).map(|(d, n)| format!("{d} ({n} frames)")).collect();
+    let listed: Vec<String> = others
+        .iter()
+        .take(8)
+        .map(|(d, n)| format!("{d} ({n} frame{})", if *n == 1 { "" } else { "s" }))
+        .collect();
     let more = if others.len() > 8 { format!(" and {} more", others.len() - 8) } else { String::new() };
     let where_ = if appears { "has no input frame" } else { "does not appear in the log" };
     CliError::data(format!(

@@ -119,6 +119,17 @@ const TOKENS: &[&str] = &[
     "\u{feff}",
     "\u{fffd}",
     "\0",
+    "_9",
+    "_F",
+    "R8_",
+    "##F",
+    ":00:",
+    "#80:00:00000000#",
+    "000000",
+    "  ",
+    "\t",
+    "DROPCOUNT: ",
+    "20000004#",
 ];
 
 fn mutate(rng: &mut Rng, input: &[u8]) -> Vec<u8> {
@@ -202,9 +213,32 @@ fn config_dbc_survives_mutated_bundled_files() {
     }
 }
 
-/// The log reader parses plain lines itself and hands the rest to
-/// socketcan's dump reader: on every line, mutated or not, it must read
-/// what socketcan reads (the same frame, a skip, or an error).
+/// What one line is, to our reader or to socketcan's.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Kind {
+    Data,
+    Remote,
+    Error,
+    Fd,
+    Xl,
+    DropNotice,
+    Blank,
+    Bad,
+}
+
+/// Our reader and socketcan's dump reader on every line, mutated or not:
+/// they must read it alike (the same frame, the same kind of skipped
+/// frame, or an error), except where ours follows can-utils and socketcan
+/// does not, each of which is named here:
+/// - forms socketcan does not know: raw DLC suffixes (`#…_9`, `#R8_9`),
+///   CAN XL, `DROPCOUNT:` notices, nanosecond stamps (`candump -N`),
+///   interface names padded with blanks as candump aligns them (and
+///   canplayer's any-blank separators), lowercase `r`;
+/// - forms candump never writes that socketcan takes: a `+` in a number
+///   (Rust's integer parsing takes a sign), an error-frame ID above
+///   0x3FFFFFFF, a remote length of more than one digit;
+/// - CAN FD frames, which socketcan returns and we skip (as `run`'s classic
+///   socket never receives them).
 #[test]
 fn the_log_reader_reads_each_line_as_socketcan_does() {
     use epb_estimator::can::log::LogReader;
@@ -216,50 +250,90 @@ fn the_log_reader_reads_each_line_as_socketcan_does() {
     let extra = [
         "(1.000000) can0 123#R",
         "(1.000000) can0 123#R5",
+        "(1.000000) can0 123#R8_9",
+        "(1.000000) can0 123#r3",
         "(1.000000) can0 18FF102D##1AABB",
         "(1.000000) can0 18FF102D#00 T",
+        "(1.000000) can0 18FF102D#6842C0204EFFF014_A",
         "(1.000000) can0 20000004#0000000000000000",
+        "(1.000000) can0 20000004#0000000000000000 R",
+        "(1.000000) can0 01123#81:00:00000000#11223344",
+        "(1.000000123)  can0 123#0011",
+        "DROPCOUNT: dropped 3 CAN frames on 'can0' socket (total drops 3)",
     ];
-    let mut plain = 0;
-    for i in 0..6000 {
-        let seed = if i % 10 == 0 { extra[i / 10 % extra.len()] } else { lines[rng.below(lines.len())] };
+    let mut seen = std::collections::BTreeMap::<(Kind, Kind), usize>::new();
+    for i in 0..8000 {
+        let seed = if i % 8 == 0 { extra[rng.below(extra.len())] } else { lines[rng.below(lines.len())] };
         let line = if i % 3 == 0 { seed.as_bytes().to_vec() } else { mutate(&mut rng, seed.as_bytes()) };
         let line: Vec<u8> = line.split(|&b| b == b'\n').next().unwrap_or(&[]).to_vec();
-        let ours = LogReader::new("l", &line).next_frame();
+        let mut reader = LogReader::new("l", &line[..]);
+        let ours = reader.next_frame();
+        let c = reader.counts();
+        let our_kind = match &ours {
+            Ok(Some(_)) => Kind::Data,
+            Err(_) => Kind::Bad,
+            Ok(None) if c.remote == 1 => Kind::Remote,
+            Ok(None) if c.error == 1 => Kind::Error,
+            Ok(None) if c.fd == 1 => Kind::Fd,
+            Ok(None) if c.xl == 1 => Kind::Xl,
+            Ok(None) if c.drop_notices == 1 => Kind::DropNotice,
+            Ok(None) => Kind::Blank,
+        };
         let theirs = Reader::from_reader(&line[..]).next_record();
-        let shown = String::from_utf8_lossy(&line);
-        match (&ours, theirs) {
-            (Ok(Some(f)), Ok(Some(r))) => {
-                let (id, payload): (Id, &[u8]) = match &r.frame {
-                    CanAnyFrame::Normal(x) => (x.id(), x.data()),
-                    CanAnyFrame::Fd(x) => (x.id(), x.data()),
-                    other => panic!("`{shown}`: we read a data frame, socketcan {other:?}"),
-                };
-                let (id, extended) = match id {
-                    Id::Standard(s) => (u32::from(s.as_raw()), false),
-                    Id::Extended(x) => (x.as_raw(), true),
-                };
-                assert_eq!(
-                    (f.t_us, f.id, f.extended, f.payload()),
-                    (r.t_us, id, extended, payload),
-                    "`{shown}`"
-                );
-                plain += 1;
-            }
-            (Ok(None), Ok(Some(r))) => {
-                assert!(
-                    !matches!(r.frame, CanAnyFrame::Normal(_) | CanAnyFrame::Fd(_)),
-                    "`{shown}`: skipped {r:?}"
-                );
-            }
-            (Ok(None), Err(_)) => {
-                assert!(String::from_utf8_lossy(&line).trim().is_empty(), "`{shown}`: skipped a bad line")
-            }
-            (Err(_), Err(_)) | (Ok(None), Ok(None)) => {}
-            (ours, theirs) => panic!("`{shown}`: ours {ours:?}, socketcan {theirs:?}"),
+        let their_kind = match &theirs {
+            Ok(Some(r)) => match r.frame {
+                CanAnyFrame::Normal(_) => Kind::Data,
+                CanAnyFrame::Remote(_) => Kind::Remote,
+                CanAnyFrame::Error(_) => Kind::Error,
+                CanAnyFrame::Fd(_) => Kind::Fd,
+            },
+            Ok(None) => Kind::Blank,
+            Err(_) => Kind::Bad,
+        };
+        let text = String::from_utf8_lossy(&line);
+        let fields: Vec<&str> = text.split_ascii_whitespace().collect();
+        let frame = fields.get(2).copied().unwrap_or("");
+        let (id, body) = frame.split_once('#').unwrap_or(("", ""));
+        // Separated otherwise than by single spaces (socketcan splits on ' ').
+        let blanks = text.trim() != fields.join(" ");
+        let ns_stamp = fields.first().and_then(|t| t.split_once('.')).is_some_and(|(_, f)| f.len() == 10);
+        let ours_only = blanks || ns_stamp;
+        let allowed = match (our_kind, their_kind) {
+            (a, b) if a == b => true,
+            (Kind::Data | Kind::Error | Kind::Fd, Kind::Bad) => ours_only || c.raw_dlc == 1,
+            (Kind::Remote, Kind::Bad) => ours_only || body.contains('_') || body.starts_with('r'),
+            (Kind::Xl | Kind::DropNotice, Kind::Bad) => true,
+            (Kind::Blank, Kind::Bad) => text.trim().is_empty(),
+            (Kind::Bad, Kind::Error) => u32::from_str_radix(id, 16).is_ok_and(|v| v > 0x3FFF_FFFF),
+            (Kind::Bad, Kind::Remote) => body.len() > 2,
+            (Kind::Bad, _) => text.contains('+'),
+            _ => false,
+        };
+        assert!(allowed, "`{text}`: ours {our_kind:?} {ours:?}, socketcan {their_kind:?} {theirs:?}");
+        *seen.entry((our_kind, their_kind)).or_default() += 1;
+        if let (Kind::Data, Kind::Data, Ok(Some(f)), Ok(Some(r))) = (our_kind, their_kind, &ours, &theirs) {
+            let (id, payload): (Id, &[u8]) = match &r.frame {
+                CanAnyFrame::Normal(x) => (x.id(), x.data()),
+                other => panic!("`{text}`: not a data frame: {other:?}"),
+            };
+            let (id, extended) = match id {
+                Id::Standard(s) => (u32::from(s.as_raw()), false),
+                Id::Extended(x) => (x.as_raw(), true),
+            };
+            assert_eq!((f.t_us, f.id, f.extended, f.payload()), (r.t_us, id, extended, payload), "`{text}`");
         }
     }
-    assert!(plain > 2000, "{plain} lines read");
+    // The comparison saw every kind, alike and where ours reads more.
+    eprintln!("{seen:?}");
+    let count = |k| seen.get(&k).copied().unwrap_or(0);
+    assert!(count((Kind::Data, Kind::Data)) > 2500, "{seen:?}");
+    assert!(count((Kind::Bad, Kind::Bad)) > 1000, "{seen:?}");
+    for k in [Kind::Remote, Kind::Error, Kind::Fd] {
+        assert!(count((k, k)) > 20, "{k:?}: {seen:?}");
+    }
+    for k in [Kind::Data, Kind::Remote, Kind::Xl, Kind::DropNotice] {
+        assert!(count((k, Kind::Bad)) > 20, "{k:?} that socketcan refuses: {seen:?}");
+    }
 }
 
 /// A whole libFuzzer corpus through the targets in the test profile, whose
