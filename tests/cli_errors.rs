@@ -114,8 +114,6 @@ fn odd_but_valid_logs_replay() {
         ),
         // A wrong-length input frame is rejected and counted, not fatal.
         ("short.log", format!("{}{}", log_line(1, EPB), log_line(2, "18FF102D#6842"))),
-        // The output's device name is the input's, however long.
-        ("long-device.log", format!("(1.000000) {} {EPB}\n", "d".repeat(500))),
     ];
     for (name, text) in cases {
         std::fs::write(dir.path().join(name), text).unwrap();
@@ -124,6 +122,14 @@ fn odd_but_valid_logs_replay() {
         let written = std::fs::read_to_string(dir.path().join("out.log")).unwrap();
         assert!(written.lines().count() >= 3, "{name}: {written}");
     }
+    // The output carries the channel's interface name, however long.
+    let long = "d".repeat(500);
+    std::fs::write(dir.path().join("long-device.log"), format!("(1.000000) {long} {EPB}\n")).unwrap();
+    let out = run_in(dir.path(), &["replay", "long-device.log", "--interface", &long, "-o", "out.log"], &[]);
+    expect(&out, OK, &[], "long-device.log");
+    let written = std::fs::read_to_string(dir.path().join("out.log")).unwrap();
+    assert!(written.lines().count() >= 3, "{written}");
+    assert!(written.lines().all(|l| l.split(' ').nth(1) == Some(long.as_str())), "{written}");
 }
 
 #[test]

@@ -19,7 +19,7 @@ use crate::can::log::{LineCounts, LogFrame, LogInput, LogReader, MAX_INTERFACES,
 use crate::can::plan::Plan;
 use crate::config::Config;
 use crate::error::CliError;
-use crate::service::engine::{Engine, LoopHealth, OutFrame};
+use crate::service::engine::{Engine, LoopHealth, Offered, OutFrame};
 use crate::service::plot::Decimator;
 use crate::service::simulate::PlotTraces;
 use crate::service::trace;
@@ -150,6 +150,9 @@ pub struct ReplaySummary {
     pub input_frames: u64,
     /// Of those, rejected by a channel.
     pub rejected: u64,
+    /// Of those, frames of a multiplexed input message whose multiplexor
+    /// did not select the input signal (neither input nor rejects).
+    pub not_selected: u64,
     pub ticks: u64,
     pub frames_out: u64,
     /// Every line of the log by kind, skipped ones included.
@@ -175,13 +178,17 @@ impl std::fmt::Display for ReplaySummary {
         let l = &self.lines;
         write!(
             f,
-            "{}: {} frames read, {} input frames used on {} ({} rejected), {} ticks, {} frames written; \
+            "{}: {} frames read, {} input frames used on {} ({} rejected{}), {} ticks, {} frames written; \
              skipped {} remote, {} error, {} CAN FD, {} CAN XL frames, {} input frames on other interfaces",
             self.name,
             self.frames_in,
             self.input_frames,
             self.interface,
             self.rejected,
+            match self.not_selected {
+                0 => String::new(),
+                n => format!(", {n} not selected by their multiplexor"),
+            },
             self.ticks,
             self.frames_out,
             l.remote,
@@ -324,8 +331,13 @@ pub fn replay_log<R: BufRead>(
             summary.input_frames += 1;
             for ch in 0..engine.plan().channels.len() {
                 let matches = engine.plan().channels[ch].route.matches(frame.id, frame.extended);
-                if matches && engine.offer(ch, frame.payload()).is_err() {
-                    summary.rejected += 1;
+                if !matches {
+                    continue;
+                }
+                match engine.offer(ch, frame.payload()) {
+                    Ok(Offered::Used) => {}
+                    Ok(Offered::NotSelected) => summary.not_selected += 1,
+                    Err(_) => summary.rejected += 1,
                 }
             }
         }
