@@ -2,10 +2,14 @@
 # Helpers for the host side of scripts/hil cases (CASE.host, run by bash
 # with the case's results folder as $1, from the repo root).  Environment
 # from scripts/hil: EPB_HOST (the release binary), HIL_CONFIG_HOST,
-# HIL_LIB, HIL_ROOT, HIL_INPUT_HOST (the input logs), HIL_COMPARE.
+# HIL_LIB, HIL_ROOT, HIL_INPUT_HOST (the input logs), HIL_COMPARE, HIL_IF
+# (the interface the daemon ran on, which its captures and records name).
 DBC=${HIL_DBC:-$HIL_ROOT/dbc/epb-estimator.dbc}
 [ -f "$DBC" ] || DBC=""
 
+# `replay` takes input only from the channel's interface, [can] interface
+# (can0) unless told: the captures are of $HIL_IF.
+HIL_IF=${HIL_IF:-vcan0}
 epb() { # epb SUBCOMMAND ARGS...: the host binary, with --config if given
   local sub=$1
   shift
@@ -29,7 +33,7 @@ run_vs_replay() {
   local dir=$1 name=$2 cap=$3 rc
   shift 3
   canlog split "$cap" "$@" --in "$dir/$name-input.log" --out "$dir/$name-run.log"
-  epb replay "$dir/$name-input.log" -o "$dir/$name-replay.log" --csv "$dir/$name-replay.csv" ||
+  epb replay --interface "$HIL_IF" "$dir/$name-input.log" -o "$dir/$name-replay.log" --csv "$dir/$name-replay.csv" ||
     { echo "$name: replay of the captured input failed"; return 1; }
   echo "$name: periods of the run's frames"
   canlog period "$dir/$name-run.log" || { echo "$name: output periods wrong"; return 1; }

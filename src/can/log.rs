@@ -412,7 +412,7 @@ fn parse_plain(line: &[u8]) -> Option<(&str, LogFrame)> {
         8 if id_value <= 0x1FFF_FFFF => true,
         _ => return None,
     };
-    if hex.len() % 2 != 0 || hex.len() > 16 {
+    if !hex.len().is_multiple_of(2) || hex.len() > 16 {
         return None;
     }
     let mut data = [0u8; 8];
@@ -437,7 +437,7 @@ fn hex_bytes(hex: &str, max: usize, kind: &str, out: Option<&mut [u8; 8]>) -> Re
     if !hex.bytes().all(|b| b.is_ascii_hexdigit()) {
         return Err(format!("bad hex in frame data `{hex}`"));
     }
-    if hex.len() % 2 != 0 {
+    if !hex.len().is_multiple_of(2) {
         return Err(format!("frame data `{hex}` has an odd number of hex digits"));
     }
     let n = hex.len() / 2;

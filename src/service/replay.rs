@@ -378,7 +378,7 @@ fn no_input_error(summary: &ReplaySummary, interfaces: &Interfaces, plan: &Plan,
         return CliError::data(format!("{name}: no input frame of any channel in the log"));
     }
     // The interface with the most input frames first: the likely one.
-    others.sort_by(|a, b| b.1.cmp(&a.1));
+    others.sort_by_key(|o| std::cmp::Reverse(o.1));
     let messages: Vec<&str> = plan.channels.iter().map(|c| c.input_message.as_str()).collect();
     let listed: Vec<String> = others
         .iter()
