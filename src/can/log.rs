@@ -469,7 +469,15 @@ fn parse_line(raw: &[u8]) -> Result<Parsed<'_>, String> {
         return Ok(Parsed::Blank);
     }
     let Ok(text) = std::str::from_utf8(line) else {
-        return Err("not a candump -L record: the line is not text (bytes that are not UTF-8)".into());
+        // A compressed log under a plain name, or piped in: say so.
+        let packed = match line {
+            [0x1F, 0x8B, ..] => " (gzip data: name the file .gz)",
+            [0x28, 0xB5, 0x2F, 0xFD, ..] => " (Zstandard data: name the file .zst)",
+            _ => "",
+        };
+        return Err(format!(
+            "not a candump -L record: the line is not text (bytes that are not UTF-8){packed}"
+        ));
     };
     let shown: String = text.chars().take(60).collect();
     parse_text(text).map_err(|why| format!("{why} in `{shown}`"))
@@ -854,6 +862,19 @@ mod tests {
         let e = r.next_frame().unwrap_err();
         assert_eq!(e.line, 2);
         assert!(e.what.contains("not text"), "{e}");
+        let e = read_all_bytes(b"\x1f\x8b\x08\x00\xff\xfe\n").unwrap_err();
+        assert!(e.what.contains("gzip data: name the file .gz"), "{e}");
+        let e = read_all_bytes(b"\x28\xb5\x2f\xfd\xff\xfe\n").unwrap_err();
+        assert!(e.what.contains("Zstandard data"), "{e}");
+    }
+
+    fn read_all_bytes(bytes: &[u8]) -> Result<usize, LogError> {
+        let mut r = LogReader::new("t.log", bytes);
+        let mut n = 0;
+        while r.next_frame()?.is_some() {
+            n += 1;
+        }
+        Ok(n)
     }
 
     /// Every line form of candump -L, each counted as its kind.
