@@ -453,7 +453,7 @@ fn a_log_without_the_channels_input_names_where_the_input_is() {
     let out = run_in(d, &["replay", "none.log"], &[]);
     expect(&out, DATA, &["none.log: no input frame of any channel in the log"], "no input");
     // calibrate says the same.
-    let out = run_in(d, &["calibrate", "elsewhere.log"], &[]);
+    let out = run_in(d, &["calibrate", "--lenient", "elsewhere.log"], &[]);
     expect(&out, DATA, &["elsewhere.log: interface can0 does not appear", "--map can0=can1"], "calibrate");
 }
 
@@ -559,4 +559,30 @@ fn output_is_written_under_the_channels_interface() {
         .expect("replay");
     assert_eq!(s.input_frames, 1);
     assert!(!names.is_empty() && names.iter().all(|n| n == "out7"), "{names:?}");
+}
+
+/// `-` reads the log from standard input (`zcat drive.log.gz | replay -`).
+#[test]
+fn a_log_on_standard_input() {
+    use std::process::Stdio;
+
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let base = base_log();
+    write(d, "base.log", &base);
+    let (plain, _) = replay_file(d, "base.log", &[]);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_epb-estimator"))
+        .args(["replay", "-", "-o", "stdin.out"])
+        .current_dir(d)
+        .env_remove("EPB_ESTIMATOR__CAN__INTERFACE")
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let mut stdin = child.stdin.take().expect("stdin");
+    let writer = std::thread::spawn(move || stdin.write_all(base.as_bytes()));
+    let out = child.wait_with_output().expect("wait");
+    writer.join().expect("writer thread").expect("write the log");
+    expect(&out, OK, &["replay of -: "], "stdin");
+    assert_eq!(std::fs::read_to_string(d.join("stdin.out")).unwrap(), plain);
 }
