@@ -42,8 +42,12 @@ fn log(
 ) -> (Manoeuvre, Vec<f64>) {
     let epb_kpa: Vec<f64> = profile.samples().collect();
     let model = Model::new(truck).expect("a valid truck");
-    let blank =
-        Manoeuvre { name: name.into(), epb_kpa: epb_kpa.clone(), measured_kpa: vec![None; epb_kpa.len()] };
+    let blank = Manoeuvre {
+        name: name.into(),
+        epb_kpa: epb_kpa.clone(),
+        measured_kpa: vec![None; epb_kpa.len()],
+        ..Manoeuvre::default()
+    };
     let truth = predict_all(&model, &blank);
     let mut measured_kpa = vec![None; epb_kpa.len()];
     let mut truth_at = Vec::new();
@@ -51,7 +55,7 @@ fn log(
         measured_kpa[k] = Some(truth[k] + noise_kpa * rng.gauss());
         truth_at.push(truth[k]);
     }
-    (Manoeuvre { name: name.into(), epb_kpa, measured_kpa }, truth_at)
+    (Manoeuvre { name: name.into(), epb_kpa, measured_kpa, ..Manoeuvre::default() }, truth_at)
 }
 
 fn profile(breakpoints: &[(f64, f64)], end_s: f64) -> Profile {
@@ -388,4 +392,62 @@ fn sweep_random_trucks() {
     times.sort_by(f64::total_cmp);
     println!("{failures} of {n} failed; median fit {:.1} s, slowest {:.1} s", times[n / 2], times[n - 1]);
     assert_eq!(failures, 0);
+}
+
+/// The residuals of the true truck through the whole log path (synthetic
+/// candump log → replay engine → manoeuvre → residual report), at the
+/// plan's `[rt] period_us` and across an input gap longer than
+/// `lost_after_ms` during which the EPB vents: the prediction steps as the
+/// engine does (its period; no estimate while the input is lost; from rest
+/// at the input that returns), so the residuals stay at the measurement
+/// noise. Stepping at 1 ms whatever the period, or carrying the model
+/// through the gap on the stale input, gives residuals of tens of kPa.
+#[test]
+fn calibrate_predicts_at_the_plans_period_and_restarts_after_input_lost() {
+    use epb_estimator::can::plan::Plan;
+    use epb_estimator::can::synth::{SynthOptions, synth_log};
+    use epb_estimator::config::Config;
+    use epb_estimator::service::calibrate::{Measured, load_manoeuvres};
+    use epb_estimator::service::replay::Interfaces;
+
+    let truck = truck(560.0, 430.0, 95.0, 7.0, 13.0);
+    // Release to 850 kPa; no input from 3.5 s to 7 s (lost after 4.5 s:
+    // lost_after_ms = 1 s); the EPB vents to 50 kPa at 5 s, unseen; input
+    // returns at 7 s; release again at 8 s. (A vent while the input is only
+    // stale would be followed by no estimator: it holds the last input.)
+    let profile = profile(&[(0.0, 0.0), (0.5, 850.0), (5.0, 50.0), (8.0, 850.0)], 11.0);
+    let dir = tempfile::tempdir().expect("temp dir");
+    for period_us in [1000u32, 500] {
+        let cfg_path = dir.path().join(format!("p{period_us}.toml"));
+        std::fs::write(
+            &cfg_path,
+            format!(
+                "[can]\ndbc = [\"{}/dbc/epb-estimator.dbc\"]\n[rt]\nperiod_us = {period_us}\n",
+                env!("CARGO_MANIFEST_DIR")
+            ),
+        )
+        .expect("write config");
+        let cfg = Config::load_with_env(Some(&cfg_path), std::iter::empty()).expect("config");
+        let plan = Plan::compile(&cfg).expect("plan");
+        let opts = SynthOptions {
+            other_fps: 0,
+            measured: Some((truck.clone(), 0.5)),
+            gaps: vec![(3.5, 3.5)],
+            ..SynthOptions::default()
+        };
+        let log = synth_log(&plan.database, &profile, &opts).expect("synthetic log");
+        let log_path = dir.path().join(format!("p{period_us}.log"));
+        std::fs::write(&log_path, log).expect("write log");
+        let measured = Measured::lookup(&plan, "EPB_TestRig.TR_ChamberPressure").expect("measured signal");
+        let data = load_manoeuvres(&plan, &measured, &[log_path], &Interfaces::same("can0"), false)
+            .expect("manoeuvre");
+        let m = &data[0];
+        assert_eq!(m.tick_s, f64::from(period_us) * 1e-6);
+        assert!(m.estimating.iter().any(|on| !on), "the gap made the input lost");
+        let report = calibrate::residual_report(&truck, &data);
+        println!("period {period_us} us: {report}");
+        assert!(report.overall.count > 700, "{report}");
+        assert!(report.overall.rms_kpa < 1.5, "period {period_us} us: {report}");
+        assert!(report.overall.max_abs_kpa < 8.0, "period {period_us} us: {report}");
+    }
 }

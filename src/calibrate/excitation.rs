@@ -178,7 +178,7 @@ mod tests {
         for (i, v) in y.iter().enumerate() {
             measured_kpa[i * 10] = Some(*v);
         }
-        Manoeuvre { name: name.into(), epb_kpa: vec![850.0; n], measured_kpa }
+        Manoeuvre { name: name.into(), epb_kpa: vec![850.0; n], measured_kpa, ..Manoeuvre::default() }
     }
 
     fn keys() -> Vec<String> {
@@ -250,10 +250,20 @@ mod tests {
 
     #[test]
     fn malformed_logs_name_the_log() {
-        let m = Manoeuvre { name: "a.log".into(), epb_kpa: vec![1.0; 3], measured_kpa: vec![None; 2] };
+        let m = Manoeuvre {
+            name: "a.log".into(),
+            epb_kpa: vec![1.0; 3],
+            measured_kpa: vec![None; 2],
+            ..Manoeuvre::default()
+        };
         let e = check_shape(&[m]).unwrap_err().to_string();
         assert!(e.starts_with("a.log: "), "{e}");
-        let m = Manoeuvre { name: "b.log".into(), epb_kpa: vec![f64::NAN], measured_kpa: vec![None] };
+        let m = Manoeuvre {
+            name: "b.log".into(),
+            epb_kpa: vec![f64::NAN],
+            measured_kpa: vec![None],
+            ..Manoeuvre::default()
+        };
         assert!(check_shape(&[m]).unwrap_err().to_string().contains("not a number"));
     }
 }

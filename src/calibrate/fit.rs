@@ -110,8 +110,10 @@ impl<'a> Data<'a> {
     /// Jacobian all integrate alike.
     pub fn residuals(&self, p: &ModelParams, floor: u32) -> Option<Vec<f64>> {
         p.validate().ok()?;
-        let n = substeps_for(&Derived::new(p)).max(floor);
-        let model = Model::with_substeps(p, n).ok()?;
+        // The plan's tick (`[rt] period_us`), as the engine steps.
+        let tick_s = self.manoeuvres.first().map_or(crate::model::TICK_S, |m| m.tick_s);
+        let n = crate::model::substeps_for_tick(&Derived::new(p), tick_s).max(floor);
+        let model = Model::with_tick_and_substeps(p, tick_s, n).ok()?;
         let mut out = Vec::with_capacity(self.measured.len());
         let mut buf = Vec::new();
         for m in self.manoeuvres {

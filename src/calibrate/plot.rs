@@ -21,11 +21,14 @@ pub fn write_plot(
     before: &ModelParams,
     after: &ModelParams,
 ) -> Result<(), String> {
+    // The plan's tick, as the manoeuvres were replayed.
+    let tick_s = data.first().map_or(TICK_S, |m| m.tick_s);
     let model = |p: &ModelParams, which: &str| {
-        Model::new(p).map_err(|e| format!("{}: cannot plot the {which} parameters: {e}", path.display()))
+        Model::with_tick(p, tick_s)
+            .map_err(|e| format!("{}: cannot plot the {which} parameters: {e}", path.display()))
     };
     let (m_before, m_after) = (model(before, "starting")?, model(after, "fitted")?);
-    let t = |k: usize| k as f64 * TICK_S;
+    let t = |k: usize| k as f64 * tick_s;
     let mut panels = Vec::with_capacity(data.len());
     for m in data {
         let measured: Vec<(f64, f64)> =

@@ -9,30 +9,40 @@ use crate::model::{Model, ModelParams};
 
 /// The estimated chamber pressure (gauge kPa) at every tick of `m` that
 /// carries a measurement, in order: the state at t_k before the step to
-/// t_k+1, from the initial state of the first EPB sample (MODEL.md "Time
-/// base", as `profile::simulate`).
+/// t_k+1, from rest at the first EPB sample and again wherever the engine
+/// started its model again (MODEL.md "Time base", as the engine steps it).
 pub fn predict_into(model: &Model, m: &Manoeuvre, out: &mut Vec<f64>) {
     out.clear();
-    let Some(&first) = m.epb_kpa.first() else { return };
-    let mut state = model.initial_state(first);
-    for (&p_epb_kpa, measured) in m.epb_kpa.iter().zip(&m.measured_kpa) {
-        if measured.is_some() {
-            out.push(model.estimate(&state).p_chamber_kpa);
+    predict(model, m, &mut |_, estimate, measured| {
+        if measured {
+            out.push(estimate.unwrap_or(f64::NAN));
         }
-        model.tick(&mut state, p_epb_kpa);
-    }
+    });
 }
 
-/// The estimated chamber pressure at every tick of `m` (for plots).
+/// The estimated chamber pressure at every tick of `m` (for plots; NaN
+/// where the engine had no estimate).
 pub fn predict_all(model: &Model, m: &Manoeuvre) -> Vec<f64> {
     let mut out = Vec::with_capacity(m.epb_kpa.len());
-    let Some(&first) = m.epb_kpa.first() else { return out };
-    let mut state = model.initial_state(first);
-    for &p_epb_kpa in &m.epb_kpa {
-        out.push(model.estimate(&state).p_chamber_kpa);
-        model.tick(&mut state, p_epb_kpa);
-    }
+    predict(model, m, &mut |_, estimate, _| out.push(estimate.unwrap_or(f64::NAN)));
     out
+}
+
+/// Steps `model` through `m` as the engine stepped its own: not at ticks
+/// where it had no estimate, from rest where it started again.
+fn predict(model: &Model, m: &Manoeuvre, each: &mut dyn FnMut(usize, Option<f64>, bool)) {
+    let mut state: Option<crate::model::State> = None;
+    for (k, &p_epb_kpa) in m.epb_kpa.iter().enumerate() {
+        let measured = m.measured_kpa.get(k).is_some_and(Option::is_some);
+        if !m.estimating.get(k).copied().unwrap_or(true) {
+            state = None;
+            each(k, None, measured);
+            continue;
+        }
+        let s = state.get_or_insert_with(|| model.initial_state(p_epb_kpa));
+        each(k, Some(model.estimate(s).p_chamber_kpa), measured);
+        model.tick(s, p_epb_kpa);
+    }
 }
 
 /// The measured samples of `m`, in order.
@@ -106,7 +116,9 @@ pub struct ResidualReport {
 /// before/after figures of a fit). Parameters that do not validate give
 /// NaN statistics rather than a panic; validate them first to report why.
 pub fn residual_report(params: &ModelParams, data: &[Manoeuvre]) -> ResidualReport {
-    let model = Model::new(params).ok();
+    // The plan's tick, as the manoeuvres were replayed.
+    let tick_s = data.first().map_or(crate::model::TICK_S, |m| m.tick_s);
+    let model = Model::with_tick(params, tick_s).ok();
     let mut all = Vec::new();
     let mut per_manoeuvre = Vec::with_capacity(data.len());
     let mut predicted = Vec::new();
@@ -167,10 +179,12 @@ mod tests {
         let p = ModelParams::default();
         let model = Model::new(&p).unwrap();
         let epb: Vec<f64> = (0..3000).map(|k| if k < 500 { 850.0 } else { 50.0 }).collect();
-        let truth =
-            predict_all(&model, &Manoeuvre { name: "x".into(), epb_kpa: epb.clone(), measured_kpa: vec![] });
+        let truth = predict_all(
+            &model,
+            &Manoeuvre { name: "x".into(), epb_kpa: epb.clone(), ..Manoeuvre::default() },
+        );
         let measured_kpa = truth.iter().enumerate().map(|(k, &v)| (k % 10 == 0).then_some(v)).collect();
-        let m = Manoeuvre { name: "release".into(), epb_kpa: epb, measured_kpa };
+        let m = Manoeuvre { name: "release".into(), epb_kpa: epb, measured_kpa, ..Manoeuvre::default() };
         let r = residual_report(&p, &[m]);
         assert_eq!(r.overall.count, 300);
         assert!(r.overall.max_abs_kpa < 1e-9, "{r}");

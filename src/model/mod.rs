@@ -121,6 +121,20 @@ impl Model {
         Ok(m)
     }
 
+    /// A tick of `tick_s` in `substeps` substeps (the fit holds the count
+    /// at a floor so that the finite differences of a Jacobian integrate
+    /// alike).
+    pub fn with_tick_and_substeps(
+        params: &ModelParams,
+        tick_s: f64,
+        substeps: u32,
+    ) -> Result<Model, ParamError> {
+        let mut m = Model::with_substeps(params, substeps)?;
+        m.tick_s = tick_s;
+        m.h_s = tick_s / f64::from(m.substeps);
+        Ok(m)
+    }
+
     /// As [`Model::new`] with another substep count (for the accuracy study
     /// in tests/oracle.rs and the bench).
     pub fn with_substeps(params: &ModelParams, substeps: u32) -> Result<Model, ParamError> {

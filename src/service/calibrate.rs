@@ -12,7 +12,6 @@ use crate::can::log::{LogFrame, LogReader};
 use crate::can::plan::Plan;
 use crate::config::Config;
 use crate::error::CliError;
-use crate::model::{Model, State};
 use crate::service::engine::Engine;
 use crate::service::replay::{Interfaces, LogOptions, Observer, open_input, replay_log};
 
@@ -66,7 +65,9 @@ struct Collector<'a> {
 
 impl Observer for Collector<'_> {
     fn tick(&mut self, _t_us: u64, engine: &Engine) {
-        self.m.epb_kpa.push(engine.view(0).p_epb_kpa);
+        let view = engine.view(0);
+        self.m.epb_kpa.push(view.p_epb_kpa);
+        self.m.estimating.push(view.estimate.is_some());
         if self.m.measured_kpa.len() < self.m.epb_kpa.len() {
             self.m.measured_kpa.push(None);
         }
@@ -99,13 +100,24 @@ pub fn load_manoeuvres(
         let name = input.name.clone();
         let mut c = Collector {
             measured,
-            m: Manoeuvre { name: name.clone(), epb_kpa: Vec::new(), measured_kpa: Vec::new() },
+            m: Manoeuvre {
+                name: name.clone(),
+                tick_s: f64::from(plan.period_us) * 1e-6,
+                ..Manoeuvre::default()
+            },
         };
         let mut reader = LogReader::new(&name, input.reader).lenient(lenient);
         let summary =
             replay_log(plan.clone(), interfaces, &mut reader, &mut |_, _, _| Ok(()), &mut c, &mut |_| {})?;
         eprintln!("epb-estimator: calibrate: {summary}");
         c.m.measured_kpa.truncate(c.m.epb_kpa.len());
+        // A sample taken while the engine had no estimate (InputLost) has
+        // nothing to be compared with.
+        for (measured, &on) in c.m.measured_kpa.iter_mut().zip(&c.m.estimating) {
+            if !on {
+                *measured = None;
+            }
+        }
         if c.m.measured_count() == 0 {
             return Err(CliError::data(format!("{name}: no valid {} in the log", measured.signal.name())));
         }
@@ -116,15 +128,13 @@ pub fn load_manoeuvres(
 
 /// `replay --measured`: the residuals of the configured model against the
 /// measured signal, in constant memory. The numbers are those of
-/// [`calibrate::residual_report`] on the log's manoeuvre: the model runs
-/// from the initial state of the first tick's EPB pressure on the EPB
-/// pressure of every tick, and at each tick that a measurement arrived at
-/// (the last one, if several) its chamber pressure before the step is
-/// compared with it.
+/// [`calibrate::residual_report`] on the log's manoeuvre: the estimate is
+/// the replay engine's own (its model at the plan's period, started again
+/// at rest after InputLost), and at each tick that a measurement arrived
+/// at (the last one, if several) while the engine had an estimate, its
+/// chamber pressure before the step is compared with it.
 pub struct ResidualObserver {
     measured: Measured,
-    model: Option<Model>,
-    state: Option<State>,
     /// The newest measurement and the tick it belongs to.
     pending: Option<(u64, f64)>,
     tick: u64,
@@ -135,8 +145,6 @@ impl ResidualObserver {
     pub fn new(plan: &Plan, spec: &str) -> Result<ResidualObserver, CliError> {
         Ok(ResidualObserver {
             measured: Measured::lookup(plan, spec)?,
-            model: Model::new(&plan.channels[0].params).ok(),
-            state: None,
             pending: None,
             tick: 0,
             stats: RunningStats::default(),
@@ -158,7 +166,6 @@ impl ResidualObserver {
 
 impl Observer for ResidualObserver {
     fn tick(&mut self, _t_us: u64, engine: &Engine) {
-        let p_epb_kpa = engine.view(0).p_epb_kpa;
         let measured = match self.pending {
             Some((tick, v)) if tick == self.tick => {
                 self.pending = None;
@@ -167,18 +174,9 @@ impl Observer for ResidualObserver {
             _ => None,
         };
         self.tick += 1;
-        let Some(model) = &self.model else {
-            // Parameters that do not validate: NaN, as residual_report gives.
-            if measured.is_some() {
-                self.stats.push(f64::NAN);
-            }
-            return;
-        };
-        let state = self.state.get_or_insert_with(|| model.initial_state(p_epb_kpa));
-        if let Some(v) = measured {
-            self.stats.push(model.estimate(state).p_chamber_kpa - v);
+        if let (Some(v), Some(e)) = (measured, engine.view(0).estimate) {
+            self.stats.push(e.p_chamber_kpa - v);
         }
-        model.tick(state, p_epb_kpa);
     }
 
     fn frame(&mut self, f: &LogFrame, tick: u64) {
