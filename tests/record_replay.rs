@@ -1,0 +1,140 @@
+//! "Record, then replay, gives the same estimates" (SPEC.md "The loop"),
+//! checked in `cargo test` and not only in the VM: `run`'s own tick body
+//! ([`LoopBody`]) is driven tick by tick with input frames whose kernel
+//! stamps fall anywhere inside the ticks (several in one tick, some on a
+//! tick's deadline exactly, a gap that makes the input stale and one that
+//! makes it lost, a frame with a wrong CRC); what it records is written as
+//! a candump log and replayed through `replay_log`; every output frame of
+//! the run from the first input on must equal the replay's frame of the
+//! same tick, but for the rolling counter and the CRC (the run also
+//! counted the frames it sent before its first input).
+
+use std::collections::BTreeMap;
+
+use epb_estimator::can::log::{LogReader, write_frame};
+use epb_estimator::can::plan::Plan;
+use epb_estimator::config::Config;
+use epb_estimator::rt::LoopTick;
+use epb_estimator::service::replay::{Interfaces, replay_log};
+use epb_estimator::service::run::LoopBody;
+
+/// Payload without the counter (low nibble of byte 6) and the CRC (byte 7)
+/// of the bundled DBC's 8-byte outputs.
+fn estimate_bytes(data: &[u8]) -> Vec<u8> {
+    let mut d = data.to_vec();
+    if d.len() == 8 {
+        d[6] &= 0xF0;
+        d.truncate(7);
+    }
+    d
+}
+
+#[test]
+fn replay_of_the_record_reproduces_the_run_frame_for_frame() {
+    let cfg = Config::load_with_env(None, std::iter::empty()).expect("bundled config");
+    let plan = Plan::compile(&cfg).expect("plan");
+    let period_ns = u64::from(plan.period_us) * 1000;
+    let base_ns = 5_000_000_000u64; // tick 0's deadline, CLOCK_MONOTONIC
+    let offset_ns = 1_765_000_000_000_000_000i128 - i128::from(base_ns); // wall clock of tick 0
+    let (mut body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, base_ns, offset_ns);
+    let (id, extended) = (plan.channels[0].route.id, plan.channels[0].route.extended);
+
+    // Input frames: (stamp ns after tick 0, pressure, counter, corrupt).
+    let mut inputs: Vec<(u64, f64, u64, bool)> = Vec::new();
+    let mut counter = 0;
+    let mut t = 3_300_000u64; // first input 3.3 ms in: applied at tick 4
+    while t < 9_000_000_000 {
+        let s = t as f64 * 1e-9;
+        let in_stale_gap = (2.0..2.25).contains(&s);
+        let in_lost_gap = (4.0..5.6).contains(&s);
+        if !in_stale_gap && !in_lost_gap {
+            let p = if (s % 3.0) < 1.5 { 850.0 } else { 60.0 };
+            inputs.push((t, p, counter, (6.0..6.03).contains(&s)));
+            counter += 1;
+            // Now and then two frames in one tick, the second on the deadline.
+            if (t / 1_000_000).is_multiple_of(97) {
+                let on_deadline = t.div_ceil(period_ns) * period_ns;
+                inputs.push((on_deadline, p + 5.0, counter, false));
+                counter += 1;
+            }
+        }
+        t += 10_000_000 + (t * 7919) % 700_000; // 10 ms with jitter
+    }
+    let ticks = 9_000u64;
+    let mut run_frames: BTreeMap<(u64, u32), Vec<u8>> = BTreeMap::new();
+    let mut records = Vec::new();
+    let mut next = 0;
+    for k in 0..ticks {
+        // The receive side publishes what arrived up to this tick's
+        // deadline (it runs above the loop's priority).
+        while next < inputs.len() && inputs[next].0 <= k * period_ns {
+            let (t, p, c, corrupt) = inputs[next];
+            let mut frame = [0u8; 64];
+            let n = plan.channels[0].input_frame(p, c, &mut frame);
+            if corrupt {
+                frame[7] ^= 0x55;
+            }
+            ports.inputs.publish(0, base_ns + t, id, extended, &frame[..n]);
+            next += 1;
+        }
+        let _ = body.tick(LoopTick { index: k, catch_up: false, wake_latency_ns: 0, missed_total: 0 });
+        while let Ok(f) = ports.out.pop() {
+            run_frames.insert((f.frame.tick, f.frame.id), f.frame.payload().to_vec());
+        }
+        while let Ok(r) = ports.records.pop() {
+            records.push(r);
+        }
+    }
+    assert_eq!(next, inputs.len());
+    assert!(body.engine().rejected(0) >= 3, "the corrupted frames were rejected");
+
+    // The record, as `run --record` writes it, then replayed.
+    let mut log = Vec::new();
+    for r in &records {
+        write_frame(&mut log, r.t_us, "can0", r.id, r.extended, &r.data[..usize::from(r.len)])
+            .expect("write");
+    }
+    assert_eq!(records.len(), inputs.len(), "every input frame was consumed and recorded");
+    let mut reader = LogReader::new("record.log", &log[..]);
+    let mut replayed: BTreeMap<(u64, u32), Vec<u8>> = BTreeMap::new();
+    let first_input_tick = inputs[0].0.div_ceil(period_ns);
+    let replay_t0_us = records[0].t_us;
+    let tick_us = u64::from(plan.period_us);
+    let summary = replay_log(
+        plan.clone(),
+        &Interfaces::same("can0"),
+        &mut reader,
+        &mut |t_us, _, f| {
+            // The replay's tick 0 is the run's tick of the first input.
+            let k = (t_us - replay_t0_us) / tick_us + first_input_tick;
+            replayed.insert((k, f.id), f.payload().to_vec());
+            Ok(())
+        },
+        &mut (),
+        &mut |_| {},
+    )
+    .expect("replay of the record");
+    assert_eq!(summary.rejected, body.engine().rejected(0));
+
+    let mut compared = 0;
+    for ((k, fid), theirs) in &replayed {
+        let ours =
+            run_frames.get(&(*k, *fid)).unwrap_or_else(|| panic!("tick {k}: the run sent no 0x{fid:08X}"));
+        assert_eq!(estimate_bytes(ours), estimate_bytes(theirs), "tick {k}, 0x{fid:08X}");
+        compared += 1;
+    }
+    // Every run frame from the first input up to the replay's last tick
+    // has its replay twin.
+    let last = replayed.keys().map(|(k, _)| *k).max().expect("replayed frames");
+    let run_after = run_frames.keys().filter(|(k, _)| (first_input_tick..=last).contains(k)).count();
+    assert_eq!(compared, run_after);
+    assert!(compared > 1500, "{compared} frames compared");
+    // The run's statuses include stale, lost and invalid: the comparison
+    // covered them.
+    let statuses: std::collections::BTreeSet<u8> =
+        run_frames.iter().filter(|((_, id), _)| *id == 0x0CFF_3080).map(|(_, d)| d[4] >> 4).collect();
+    assert!(
+        [0u8, 1, 2, 3].iter().all(|s| statuses.contains(s)),
+        "Valid, InputStale, InputLost and InputInvalid all occur: {statuses:?}"
+    );
+}
