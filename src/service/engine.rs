@@ -94,6 +94,18 @@ pub struct LoopHealth {
     pub dropped_inputs: u64,
 }
 
+/// The one scheduling rule of SPEC.md ("replay", "The loop"): a frame
+/// stamped `t` is used from the first tick at or after `t`, tick k being at
+/// `origin + k · period` (any unit, the same for all three). `run` applies
+/// it to kernel receive stamps on its tick grid, `replay` (and so
+/// `calibrate`) to log stamps from the first input frame; a record of a
+/// run, stamped with the ticks' own times, therefore replays onto the same
+/// ticks.
+#[inline]
+pub fn tick_of(t: u64, origin: u64, period: u64) -> u64 {
+    t.saturating_sub(origin).div_ceil(period.max(1))
+}
+
 /// The runtime state of one channel.
 #[derive(Clone, Debug)]
 struct ChannelState {

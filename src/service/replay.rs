@@ -322,16 +322,17 @@ pub fn replay_log<R: BufRead>(
             )));
         }
         // Step every tick before the one this frame belongs to.
-        let due_tick = frame.t_us.saturating_sub(start).div_ceil(period_us);
+        let due_tick = crate::service::engine::tick_of(frame.t_us, start, period_us);
         while engine.tick() < due_tick {
             step(&mut engine, start, period_us, device, out, observer, &mut summary, &mut write_error);
         }
         observer.frame(&frame, engine.tick());
         if routed {
             summary.input_frames += 1;
+            // The channels whose input this is, by the same InputRoute::matches
+            // as Plan::routes, which `run`'s receive thread uses.
             for ch in 0..engine.plan().channels.len() {
-                let matches = engine.plan().channels[ch].route.matches(frame.id, frame.extended);
-                if !matches {
+                if !engine.plan().channels[ch].route.matches(frame.id, frame.extended) {
                     continue;
                 }
                 match engine.offer(ch, frame.payload()) {

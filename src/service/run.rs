@@ -395,7 +395,7 @@ impl LoopBody {
                 if s.seq <= *applied {
                     continue;
                 }
-                if s.rx_ns > t_ns {
+                if super::engine::tick_of(s.rx_ns, self.base_ns, self.period_ns) > tick.index {
                     break;
                 }
                 *applied = s.seq;
