@@ -66,6 +66,9 @@ pub struct RtSection {
     pub priority: i32,
     /// CPU to pin the loop thread to.
     pub cpu: Option<usize>,
+    /// CPU to pin the receive thread to (unset: wherever the kernel puts
+    /// it). README "The service" says when to set it.
+    pub rx_cpu: Option<usize>,
     pub lock_memory: bool,
     /// How late a wake must be for the next frames to say Overrun. Shorter
     /// misses are stepped through (model time stays exact) and only
@@ -75,7 +78,14 @@ pub struct RtSection {
 
 impl Default for RtSection {
     fn default() -> Self {
-        RtSection { period_us: 1000, priority: 80, cpu: None, lock_memory: true, overrun_after_us: 10_000 }
+        RtSection {
+            period_us: 1000,
+            priority: 80,
+            cpu: None,
+            rx_cpu: None,
+            lock_memory: true,
+            overrun_after_us: 10_000,
+        }
     }
 }
 

@@ -138,3 +138,53 @@ fn replay_of_the_record_reproduces_the_run_frame_for_frame() {
         "Valid, InputStale, InputLost and InputInvalid all occur: {statuses:?}"
     );
 }
+
+/// Under a flood of input-ID frames with wrong CRCs (50 per tick, far more
+/// than the eight-frame handover holds), every good frame still reaches
+/// the engine: the receiver keeps rejected frames out of the handover and
+/// counts them, so none is lost, every reject is counted, and the held
+/// input is the good frames' value throughout.
+#[test]
+fn a_flood_of_bad_frames_never_pushes_out_the_good_ones() {
+    use std::sync::atomic::Ordering;
+
+    let cfg = Config::load_with_env(None, std::iter::empty()).expect("bundled config");
+    let plan = Plan::compile(&cfg).expect("plan");
+    let period_ns = u64::from(plan.period_us) * 1000;
+    let base_ns = 1_000_000_000u64;
+    let (mut body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, base_ns, 0);
+    let (id, extended) = (plan.channels[0].route.id, plan.channels[0].route.extended);
+    let (mut good, mut bad) = (0u64, 0u64);
+    for k in 0..2000u64 {
+        let t = base_ns + k * period_ns;
+        if k.is_multiple_of(10) {
+            let mut frame = [0u8; 64];
+            let n = plan.channels[0].input_frame(400.0 + (k / 10) as f64, k / 10, &mut frame);
+            ports.inputs.publish(0, t - 500_000, id, extended, &frame[..n]);
+            good += 1;
+        }
+        if (500..1500).contains(&k) {
+            for j in 0..50u64 {
+                let junk = (k * 50 + j).wrapping_mul(0x9E37_79B9_7F4A_7C15).to_le_bytes();
+                let mut frame = junk;
+                frame[7] = epb_estimator::can::codec::crc8_j1850(&frame[..7]) ^ 0x01;
+                ports.inputs.publish(0, t - 400_000 + j * 1000, id, extended, &frame);
+                bad += 1;
+            }
+        }
+        let _ = body.tick(LoopTick { index: k, catch_up: false, wake_latency_ns: 0, missed_total: 0 });
+        while ports.out.pop().is_ok() {}
+        while ports.records.pop().is_ok() {}
+        if k.is_multiple_of(10) {
+            assert_eq!(
+                body.engine().view(0).p_epb_kpa,
+                400.0 + (k / 10) as f64,
+                "tick {k}: the newest good frame"
+            );
+        }
+    }
+    assert_eq!(good, 200);
+    assert_eq!(body.engine().rejected(0), bad, "every bad frame counted");
+    assert_eq!(ports.counters.dropped_inputs_total.load(Ordering::Relaxed), 0, "no good frame lost");
+    assert_eq!(body.engine().lost_inputs(0), 0, "the counter saw every good frame");
+}

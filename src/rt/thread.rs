@@ -224,7 +224,9 @@ fn rtprio_limit() -> Option<i32> {
     Some(lim.rlim_cur.min(99) as i32)
 }
 
-fn pin_to_cpu(cpu: usize) -> Result<(), i32> {
+/// Pins the calling thread to `cpu` (the receive thread's `[rt] rx_cpu`);
+/// the errno when refused.
+pub fn pin_to_cpu(cpu: usize) -> Result<(), i32> {
     if cpu >= libc::CPU_SETSIZE as usize {
         return Err(libc::EINVAL);
     }

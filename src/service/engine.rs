@@ -235,6 +235,20 @@ impl Engine {
         }
     }
 
+    /// `n` input frames of channel `ch` were rejected before they reached
+    /// the engine (their checksum failed at the receiver, see `run`):
+    /// counted in EPBE_RejectedFrames and InputInvalid, as if offered.
+    pub fn note_rejected(&mut self, ch: usize, n: u64) {
+        let tick = self.tick;
+        if let Some(c) = self.channels.get_mut(ch)
+            && n > 0
+        {
+            c.rejected = c.rejected.saturating_add(n);
+            c.newest_invalid = true;
+            c.newest_tick = Some(tick);
+        }
+    }
+
     /// Input frames of channel `ch` that its counter says were lost.
     pub fn lost_inputs(&self, ch: usize) -> u64 {
         self.channels.get(ch).map_or(0, |c| c.lost_inputs)

@@ -70,7 +70,20 @@ const WINDOW: usize = 8;
 pub struct InputWindow {
     len: usize,
     samples: [InputSample; WINDOW],
+    /// Frames the receiver rejected since start (wrong length or
+    /// checksum), kept out of `samples` so that a flood of them cannot
+    /// push the good frames out before the loop takes them; and the stamp
+    /// of the newest.
+    rejected: u64,
+    rejected_rx_ns: u64,
+    /// The newest few rejected frames, oldest first, for `--record`.
+    rejected_samples: [InputSample; REJECTED_KEPT],
+    rejected_len: usize,
 }
+
+/// How many of the newest rejected frames per tick the record keeps; a
+/// flood of more is counted, not recorded.
+const REJECTED_KEPT: usize = 4;
 
 impl InputWindow {
     fn push(&mut self, s: InputSample) {
@@ -115,7 +128,7 @@ pub struct Counters {
     /// Since start, for EPBE_LinkHealth (the fields above are reset when
     /// logged): every output frame not sent, every input frame dropped.
     dropped_frames_total: AtomicU64,
-    dropped_inputs_total: AtomicU64,
+    pub dropped_inputs_total: AtomicU64,
 }
 
 impl Counters {
@@ -193,12 +206,13 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     // The receive thread: one step above the loop, so that what arrived
     // during a stall is handed over before the loop catches up.
     let rx_priority = (config.rt.priority > 0).then(|| (config.rt.priority + 1).min(99));
+    let rx_cpu = config.rt.rx_cpu;
     let rx = {
         let (plan, shared, counters, interface) =
             (plan.clone(), shared.clone(), counters.clone(), interface.clone());
         std::thread::Builder::new()
             .name("epb-rx".into())
-            .spawn(move || receive_thread(plan, interface, publisher, rx_priority, shared, counters))
+            .spawn(move || receive_thread(plan, interface, publisher, rx_priority, rx_cpu, shared, counters))
             .map_err(|e| software("receive thread", &e))?
     };
 
@@ -299,8 +313,10 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
 pub struct LoopBody {
     engine: Engine,
     slots: Vec<triple_buffer::Output<InputWindow>>,
-    /// Per channel, the sequence number of the newest frame applied.
+    /// Per channel, the sequence number of the newest frame applied, and
+    /// the receiver's reject count taken so far.
     applied: Vec<u64>,
+    rejected_taken: Vec<u64>,
     /// CLOCK_MONOTONIC of tick 0's deadline, set at tick 0.
     base_ns: u64,
     period_ns: u64,
@@ -344,6 +360,7 @@ impl LoopBody {
             engine: Engine::new(plan.clone()),
             slots: slot_out,
             applied: vec![0; plan.channels.len()],
+            rejected_taken: vec![0; plan.channels.len()],
             base_ns,
             period_ns: u64::from(plan.period_us) * 1000,
             overrun_after_ns: u64::from(overrun_after_us) * 1000,
@@ -355,7 +372,7 @@ impl LoopBody {
             #[cfg(feature = "fault-injection")]
             fault: super::fault::Fault::default(),
         };
-        let inputs = InputPublisher::new(slot_in);
+        let inputs = InputPublisher::new(plan, slot_in);
         (body, LoopPorts { inputs, out, records, counters })
     }
 
@@ -377,6 +394,28 @@ impl LoopBody {
         for (ch, out) in self.slots.iter_mut().enumerate() {
             out.update();
             let window = out.output_buffer();
+            // Frames the receiver rejected (length, checksum): counted at
+            // the first tick at or after the newest one's stamp.
+            if window.rejected > self.rejected_taken[ch]
+                && super::engine::tick_of(window.rejected_rx_ns, self.base_ns, self.period_ns) <= tick.index
+            {
+                let n = window.rejected - self.rejected_taken[ch];
+                self.rejected_taken[ch] = window.rejected;
+                self.engine.note_rejected(ch, n);
+                counters.inputs_rejected.fetch_add(n, Ordering::Relaxed);
+                // Recorded as frames of this tick, so that a replay of the
+                // record rejects them on the same tick (up to the few kept).
+                if let Some(rec_tx) = self.rec_tx.as_mut() {
+                    let t_us = ((i128::from(t_ns) + self.realtime_offset_ns).max(0) / 1000) as u64;
+                    let kept = window.rejected_len.min(usize::try_from(n).unwrap_or(usize::MAX));
+                    for s in &window.rejected_samples[window.rejected_len - kept..window.rejected_len] {
+                        let r = Recorded { t_us, id: s.id, extended: s.extended, len: s.len, data: s.data };
+                        if rec_tx.push(r).is_err() {
+                            counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+            }
             let applied = &mut self.applied[ch];
             // Sequence numbers are per channel: a gap before the oldest
             // sample not yet applied is frames the window lost before the
@@ -467,25 +506,54 @@ pub struct InputPublisher {
     windows: Vec<InputWindow>,
     slots: Vec<triple_buffer::Input<InputWindow>>,
     seqs: Vec<u64>,
+    /// Per channel, the input's length and checksum byte: the checks that
+    /// need no state, made here so that bad frames never crowd the window.
+    checks: Vec<(usize, Option<usize>)>,
 }
 
 impl InputPublisher {
-    fn new(slots: Vec<triple_buffer::Input<InputWindow>>) -> InputPublisher {
+    fn new(plan: &Plan, slots: Vec<triple_buffer::Input<InputWindow>>) -> InputPublisher {
+        let checks = plan
+            .channels
+            .iter()
+            .map(|c| (c.input_len, c.integrity.checksum.as_ref().map(|(_, b)| *b)))
+            .collect();
         InputPublisher {
             windows: vec![InputWindow::default(); slots.len()],
             seqs: vec![0; slots.len()],
             slots,
+            checks,
         }
     }
 
     /// Publishes a classic frame of channel `ch` received at `rx_ns`
     /// (CLOCK_MONOTONIC), with the channel's few before it.
     pub fn publish(&mut self, ch: usize, rx_ns: u64, id: u32, extended: bool, payload: &[u8]) {
-        let (Some(window), Some(slot), Some(seq)) =
-            (self.windows.get_mut(ch), self.slots.get_mut(ch), self.seqs.get_mut(ch))
+        let (Some(window), Some(slot), Some(seq), Some(&(len, crc_byte))) =
+            (self.windows.get_mut(ch), self.slots.get_mut(ch), self.seqs.get_mut(ch), self.checks.get(ch))
         else {
             return;
         };
+        let bad_crc = crc_byte.is_some_and(|b| {
+            b < payload.len()
+                && payload[b] != crate::can::codec::crc8_j1850_parts(&payload[..b], &payload[b + 1..])
+        });
+        if payload.len() != len || bad_crc {
+            window.rejected += 1;
+            window.rejected_rx_ns = rx_ns;
+            let mut data = [0u8; 8];
+            let n = payload.len().min(8);
+            data[..n].copy_from_slice(&payload[..n]);
+            let sample = InputSample { seq: 0, rx_ns, id, extended, len: n as u8, data };
+            if window.rejected_len == REJECTED_KEPT {
+                window.rejected_samples.copy_within(1.., 0);
+                window.rejected_len -= 1;
+            }
+            window.rejected_samples[window.rejected_len] = sample;
+            window.rejected_len += 1;
+            slot.write(*window);
+            return;
+        }
         *seq += 1;
         let mut data = [0u8; 8];
         let len = payload.len().min(8);
@@ -548,11 +616,20 @@ fn receive_thread(
     interface: String,
     mut publisher: InputPublisher,
     priority: Option<i32>,
+    cpu: Option<usize>,
     shared: Arc<LoopShared>,
     counters: Arc<Counters>,
 ) {
     #[cfg(feature = "fault-injection")]
     super::fault::Fault::from_env().at_rx_start();
+    if let Some(c) = cpu
+        && let Err(errno) = rt::thread::pin_to_cpu(c)
+    {
+        tracing::warn!(
+            "[rt] rx_cpu = {c}: cannot pin the receive thread: {}",
+            std::io::Error::from_raw_os_error(errno)
+        );
+    }
     if let Some(p) = priority
         && let Err(errno) = rt::thread::set_fifo(p)
     {
