@@ -461,13 +461,6 @@ impl LoopBody {
         if tick.catch_up && tick.wake_latency_ns >= self.overrun_after_ns {
             self.engine.note_overrun();
         }
-        let health = LoopHealth {
-            deadline_misses: tick.missed_total,
-            wake_latency_ns: tick.wake_latency_ns,
-            catching_up: tick.catch_up,
-            dropped_frames: counters.dropped_frames_total.load(Ordering::Relaxed),
-            dropped_inputs: counters.dropped_inputs_total.load(Ordering::Relaxed),
-        };
         // A wake later than a message's period makes every frame of that
         // message stale at once until the loop is on time again: sending
         // them would be a burst of old estimates just before the current
@@ -481,6 +474,15 @@ impl LoopBody {
             self.catch_up_late_ns.max(tick.wake_latency_ns)
         } else {
             0
+        };
+        // An Overrun noted while the loop is late is kept for the first
+        // frame of an on-time wake: the frames before it are dropped.
+        let health = LoopHealth {
+            deadline_misses: tick.missed_total,
+            wake_latency_ns: tick.wake_latency_ns,
+            catching_up: self.catch_up_late_ns > 0,
+            dropped_frames: counters.dropped_frames_total.load(Ordering::Relaxed),
+            dropped_inputs: counters.dropped_inputs_total.load(Ordering::Relaxed),
         };
         let (base_ns, period_ns, out_tx) = (self.base_ns, self.period_ns, &mut self.out_tx);
         let late_ns = self.catch_up_late_ns;
@@ -951,11 +953,13 @@ mod tests {
         for k in 100..700 {
             let _ = body.tick(tick(k, true, 600_000_000));
         }
-        // Stepping them took 4 ms: the next wake catches up 4 more ticks.
-        for k in 700..704 {
+        // The wake's own tick (due, and not a catch-up one), then: stepping
+        // them took 4 ms, so the next wake catches up 4 more ticks.
+        let _ = body.tick(tick(700, false, 600_000_000));
+        for k in 701..704 {
             let _ = body.tick(tick(k, true, 4_000_000));
         }
-        let _ = body.tick(tick(704, false, 20_000));
+        let _ = body.tick(tick(704, false, 4_000_000));
         let caught_up: Vec<TxFrame> = std::iter::from_fn(|| ports.out.pop().ok()).collect();
         for f in &caught_up {
             let ten_ms = f.frame.period_ticks == 10;
@@ -970,6 +974,11 @@ mod tests {
         }
         let current: Vec<TxFrame> = std::iter::from_fn(|| ports.out.pop().ok()).collect();
         assert!(current.iter().any(|f| f.frame.tick == 710 && f.expires_ns > 0), "the current frames go out");
+        // The first current EPBE_Pressure says Overrun (status 4), the
+        // frames before it having been dropped.
+        let first =
+            current.iter().find(|f| f.frame.id == 0x0CFF_3080 && f.expires_ns > 0).expect("a pressure frame");
+        assert_eq!((first.frame.tick, first.frame.data[4] >> 4), (710, 4));
         // A 1.5 ms late wake keeps its caught-up frames: less than a period old.
         for k in 711..=720 {
             let _ = body.tick(tick(k, true, 1_500_000));

@@ -26,7 +26,7 @@ c=$CAP_PID
 daemon_start --config "$cfg"
 wait_foreign "$cap" 10 "$in" "$flood" || fail "the daemon sent nothing within 10 s"
 tx0=$(tx_packets)
-canplayer -t -l i -I "$flood" "$HIL_IF=can0" &
+canplayer -t -g 0 -l i -I "$flood" "$HIL_IF=can0" &
 g=$!
 track "$g"
 sleep 0.5
