@@ -26,20 +26,26 @@ c=$CAP_PID
 daemon_start --config "$cfg"
 wait_foreign "$cap" 10 "$in" "$flood" || fail "the daemon sent nothing within 10 s"
 tx0=$(tx_packets)
-canplayer -t -g 0 -l i -I "$flood" "$HIL_IF=can0" &
-g=$!
-track "$g"
+t0=$EPOCHREALTIME
+# Four players: one canplayer alone reaches about 1000 frames/s here.
+gs=""
+for _ in 1 2 3 4; do
+  canplayer -t -g 0 -l i -I "$flood" "$HIL_IF=can0" &
+  track "$!"
+  gs="$gs $!"
+done
 sleep 0.5
-kill -0 "$g" 2>/dev/null || fail "canplayer (flood) did not run"
+for g in $gs; do kill -0 "$g" 2>/dev/null || fail "canplayer (flood) did not run"; done
 play "$in" || fail "canplayer failed"
 sleep 0.3
-kill "$g"
-wait "$g" 2>/dev/null
+for g in $gs; do kill "$g"; wait "$g" 2>/dev/null; done
+t1=$EPOCHREALTIME
 tx1=$(tx_packets)
+meta flood_rate "$(awk -v n="$((tx1 - tx0))" -v a="$t0" -v b="$t1" 'BEGIN{printf "%d", n / (b - a)}')"
 sleep 1.2
 daemon_alive || fail "the daemon died under the flood"
 daemon_stop TERM
 capture_stop "$c"
 [ "$STOP_RC" = 0 ] || fail "exit status $STOP_RC after SIGTERM"
 meta flood_and_input_frames "$((tx1 - tx0))"
-pass "$((tx1 - tx0)) frames sent during the flood; $(frames "$cap") captured (checked on the host)"
+pass "$((tx1 - tx0)) frames sent during the flood ($(grep flood_rate "$HIL_OUT/meta.txt" | cut -d= -f2)/s); $(frames "$cap") captured (checked on the host)"
