@@ -27,9 +27,11 @@ daemon_start --config "$cfg"
 wait_foreign "$cap" 10 "$in" "$flood" || fail "the daemon sent nothing within 10 s"
 tx0=$(tx_packets)
 t0=$EPOCHREALTIME
-# Four players: one canplayer alone reaches about 1000 frames/s here.
+# One player: about 1400 frames/s in the emulated one-CPU guest. Four
+# reach about 2100/s but saturate that CPU: candump then loses input
+# frames and the capture no longer tells what the daemon received.
 gs=""
-for _ in 1 2 3 4; do
+for _ in 1; do
   canplayer -t -g 0 -l i -I "$flood" "$HIL_IF=can0" &
   track "$!"
   gs="$gs $!"
