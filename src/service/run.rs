@@ -370,7 +370,7 @@ impl LoopBody {
             realtime_offset_ns,
             catch_up_late_ns: 0,
             #[cfg(feature = "fault-injection")]
-            fault: super::fault::Fault::default(),
+            fault: super::fault::Fault::from_env(),
         };
         let inputs = InputPublisher::new(plan, slot_in);
         (body, LoopPorts { inputs, out, records, counters })
