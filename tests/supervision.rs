@@ -65,8 +65,13 @@ fn run_with_fault(fault: &str) -> (Option<i32>, String, Duration) {
         if start.elapsed() > HANG_GUARD {
             let _ = child.kill();
             let _ = child.wait();
+            let mut stderr = String::new();
+            if let Some(mut e) = child.stderr.take() {
+                let _ = std::io::Read::read_to_string(&mut e, &mut stderr);
+            }
             panic!(
-                "{fault}: the daemon was still running after {HANG_GUARD:?}: a dead thread went unnoticed"
+                "{fault}: the daemon was still running after {HANG_GUARD:?}: a dead thread went unnoticed \
+                 (or the fault never fired); its stderr:\n{stderr}"
             );
         }
         std::thread::sleep(Duration::from_millis(10));

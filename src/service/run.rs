@@ -72,10 +72,8 @@ pub struct InputWindow {
     samples: [InputSample; WINDOW],
     /// Frames the receiver rejected since start (wrong length or
     /// checksum), kept out of `samples` so that a flood of them cannot
-    /// push the good frames out before the loop takes them; and the stamp
-    /// of the newest.
+    /// push the good frames out before the loop takes them.
     rejected: u64,
-    rejected_rx_ns: u64,
     /// The newest few rejected frames, oldest first, for `--record`.
     rejected_samples: [InputSample; REJECTED_KEPT],
     rejected_len: usize,
@@ -153,6 +151,9 @@ const BACKOFF_MIN: Duration = Duration::from_millis(50);
 const BACKOFF_MAX: Duration = Duration::from_millis(1000);
 const OUT_RING: usize = 1024;
 const RECORD_RING: usize = 8192;
+/// How many ticks after a late wake another late wake still counts as
+/// part of the same stall (one output period of 10 ms at 1 ms ticks).
+const STALL_WINDOW_TICKS: u64 = 10;
 
 pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
@@ -326,9 +327,13 @@ pub struct LoopBody {
     rec_tx: Option<rtrb::Producer<Recorded>>,
     /// CLOCK_REALTIME − CLOCK_MONOTONIC, for record timestamps.
     realtime_offset_ns: i128,
-    /// The latest wake since the loop started catching up (0 when it is
-    /// not catching up).
+    /// How late this tick's frames count as (0 when its wake was on
+    /// time), the latest late wake and its last tick (see `tick`), and the
+    /// shortest output period of the plan.
     catch_up_late_ns: u64,
+    stall_late_ns: u64,
+    stall_tick: u64,
+    min_message_period_ns: u64,
     #[cfg(feature = "fault-injection")]
     fault: super::fault::Fault,
 }
@@ -369,6 +374,25 @@ impl LoopBody {
             rec_tx: Some(rec_tx),
             realtime_offset_ns,
             catch_up_late_ns: 0,
+            stall_late_ns: 0,
+            stall_tick: 0,
+            min_message_period_ns: plan
+                .channels
+                .iter()
+                .flat_map(|c| {
+                    [
+                        Some(&c.pressure.0),
+                        Some(&c.mechanics.0),
+                        c.health.as_ref().map(|h| &h.0),
+                        c.link_health.as_ref().map(|h| &h.0),
+                    ]
+                })
+                .flatten()
+                .map(|m| u64::from(m.period_ticks))
+                .min()
+                .unwrap_or(1)
+                * u64::from(plan.period_us)
+                * 1000,
             #[cfg(feature = "fault-injection")]
             fault: super::fault::Fault::from_env(),
         };
@@ -395,10 +419,9 @@ impl LoopBody {
             out.update();
             let window = out.output_buffer();
             // Frames the receiver rejected (length, checksum): counted at
-            // the first tick at or after the newest one's stamp.
-            if window.rejected > self.rejected_taken[ch]
-                && super::engine::tick_of(window.rejected_rx_ns, self.base_ns, self.period_ns) <= tick.index
-            {
+            // the tick that sees them (and recorded with it), so that a
+            // flood that never pauses is counted as it comes.
+            if window.rejected > self.rejected_taken[ch] {
                 let n = window.rejected - self.rejected_taken[ch];
                 self.rejected_taken[ch] = window.rejected;
                 self.engine.note_rejected(ch, n);
@@ -462,25 +485,35 @@ impl LoopBody {
             self.engine.note_overrun();
         }
         // A wake later than a message's period makes every frame of that
-        // message stale at once until the loop is on time again: sending
-        // them would be a burst of old estimates just before the current
-        // ones. A shorter miss keeps them (they are less than one period
-        // old). The lateness counts until a wake is less than a period
-        // late: after a long stall the loop may need more than one wake to
-        // catch up (stepping 600 ticks takes a few ms on a slow CPU), and
-        // the frames of those wakes, the last tick of each included, would
-        // come out late and back to back with the next ones.
-        self.catch_up_late_ns = if tick.wake_latency_ns >= self.period_ns {
-            self.catch_up_late_ns.max(tick.wake_latency_ns)
+        // message stale at once: sending them would be a burst of old
+        // estimates just before the current ones. A shorter miss keeps
+        // them (they are less than one period old). After a long stall
+        // the loop may need more than one wake to catch up (stepping 600
+        // ticks takes a few ms on a slow CPU): a late wake within
+        // STALL_WINDOW_TICKS of the stall's last tick counts as late as the
+        // stall, so its frames, which would come out late and back to back
+        // with the next ones, are stale too. Beyond that window a late
+        // wake counts for itself alone: a loop that keeps waking a little
+        // late never stops its output.
+        if tick.wake_latency_ns >= self.period_ns {
+            let in_window = tick.index <= self.stall_tick + STALL_WINDOW_TICKS;
+            // The ticks of one wake share its latency, so the window ends
+            // STALL_WINDOW_TICKS after the stall's own last tick; the
+            // smaller late wakes inside it do not extend it.
+            if !in_window || tick.wake_latency_ns >= self.stall_late_ns {
+                self.stall_late_ns = tick.wake_latency_ns;
+                self.stall_tick = tick.index;
+            }
+            self.catch_up_late_ns = self.stall_late_ns.max(tick.wake_latency_ns);
         } else {
-            0
-        };
-        // An Overrun noted while the loop is late is kept for the first
-        // frame of an on-time wake: the frames before it are dropped.
+            self.catch_up_late_ns = 0;
+        }
+        // An Overrun noted while frames are being dropped is kept for the
+        // first frame that is sent.
         let health = LoopHealth {
             deadline_misses: tick.missed_total,
             wake_latency_ns: tick.wake_latency_ns,
-            catching_up: self.catch_up_late_ns > 0,
+            catching_up: self.catch_up_late_ns >= self.min_message_period_ns,
             dropped_frames: counters.dropped_frames_total.load(Ordering::Relaxed),
             dropped_inputs: counters.dropped_inputs_total.load(Ordering::Relaxed),
         };
@@ -542,7 +575,6 @@ impl InputPublisher {
         });
         if payload.len() != len || bad_crc {
             window.rejected += 1;
-            window.rejected_rx_ns = rx_ns;
             let mut data = [0u8; 8];
             let n = payload.len().min(8);
             data[..n].copy_from_slice(&payload[..n]);
@@ -979,12 +1011,33 @@ mod tests {
         let first =
             current.iter().find(|f| f.frame.id == 0x0CFF_3080 && f.expires_ns > 0).expect("a pressure frame");
         assert_eq!((first.frame.tick, first.frame.data[4] >> 4), (710, 4));
+        // A loop that keeps waking 1.1 ms late after a 12 ms stall: the
+        // frames of the stall's window are dropped, then they go out again
+        // and the Overrun is cleared by the first one sent.
+        let mut k = 720;
+        let _ = body.tick(tick(k, true, 12_000_000));
+        let _ = body.tick(tick(k + 1, false, 12_000_000));
+        k += 2;
+        let _ = std::iter::from_fn(|| ports.out.pop().ok()).count();
+        for _ in 0..100 {
+            let _ = body.tick(tick(k, false, 1_100_000));
+            k += 1;
+        }
+        let later: Vec<TxFrame> = std::iter::from_fn(|| ports.out.pop().ok()).collect();
+        let sent: Vec<&TxFrame> =
+            later.iter().filter(|f| f.frame.id == 0x0CFF_3080 && f.expires_ns > 0).collect();
+        assert!(sent.len() >= 8, "output goes on while the loop wakes a little late: {} frames", sent.len());
+        assert_eq!(sent[0].frame.data[4] >> 4, 4, "the first one sent says Overrun");
+        // (The input of this test is stale by now: InputStale, not Overrun.)
+        assert!(sent[1..].iter().all(|f| f.frame.data[4] >> 4 == 1), "then no Overrun");
         // A 1.5 ms late wake keeps its caught-up frames: less than a period old.
-        for k in 711..=720 {
-            let _ = body.tick(tick(k, true, 1_500_000));
+        let _ = body.tick(tick(k, false, 20_000));
+        let start = k + 1;
+        for j in start..start + 10 {
+            let _ = body.tick(tick(j, true, 1_500_000));
         }
         let short: Vec<TxFrame> = std::iter::from_fn(|| ports.out.pop().ok()).collect();
-        assert!(short.iter().any(|f| f.frame.tick == 720 && f.expires_ns > 0), "{short:?}");
+        assert!(short.iter().any(|f| f.frame.period_ticks == 10 && f.expires_ns > 0), "{short:?}");
     }
 
     #[test]
