@@ -94,6 +94,8 @@ pub enum PlanError {
     Size(u64),
     #[error("standard ID 0x{0:X} does not fit in 11 bits (a 29-bit ID is written with bit 31 set)")]
     StandardId(u64),
+    #[error("BO_ ID 0x{0:X} has bits 29 or 30 set: no 29-bit ID")]
+    ExtendedId(u64),
     #[error("is multiplexed (m{0}) but the message has no single multiplexor (M) to select it")]
     NoMultiplexor(u64),
     #[error("SG_MUL_VAL_ names {0}, which is not an integer signal of the message")]
@@ -709,7 +711,16 @@ impl MessagePlan {
                 }
                 (raw as u32, false)
             }
-            can_dbc::MessageId::Extended(id) => (id, true),
+            can_dbc::MessageId::Extended(id) => {
+                // Bits 29 and 30 of the BO_ number are not part of any CAN
+                // ID: can-dbc masks them off; refuse rather than guess.
+                if let Some(raw) = raw_id
+                    && raw & 0x6000_0000 != 0
+                {
+                    return Err(fail(PlanError::ExtendedId(raw)));
+                }
+                (id, true)
+            }
         };
         let len = match usize::try_from(msg.size) {
             Ok(n) if n <= MAX_PAYLOAD => n,
@@ -929,6 +940,8 @@ pub enum LeftOutKind {
     LongSignal,
     /// A standard ID that does not fit 11 bits.
     StandardId,
+    /// An extended BO_ number with bits 29 or 30 set.
+    ExtendedId,
     /// Two signals that share bits while both can be present.
     Overlap,
     /// A signal with bits outside the message's frame.
@@ -946,6 +959,7 @@ impl LeftOutKind {
             LeftOutKind::TooLong => "longer than 64 bytes",
             LeftOutKind::LongSignal => "signals longer than 64 bits",
             LeftOutKind::StandardId => "a standard ID over 11 bits",
+            LeftOutKind::ExtendedId => "an extended ID over 29 bits",
             LeftOutKind::Overlap => "overlapping signals",
             LeftOutKind::OutsideFrame => "signals outside the frame",
             LeftOutKind::Duplicate => "a second, different definition of an ID or name",
@@ -960,6 +974,7 @@ impl LeftOutKind {
                 PlanError::Size(_) => LeftOutKind::TooLong,
                 PlanError::Length(_) => LeftOutKind::LongSignal,
                 PlanError::StandardId(_) => LeftOutKind::StandardId,
+                PlanError::ExtendedId(_) => LeftOutKind::ExtendedId,
                 PlanError::Overlap(_) => LeftOutKind::Overlap,
                 PlanError::DoesNotFit { .. } | PlanError::StartBit(_) => LeftOutKind::OutsideFrame,
                 _ => LeftOutKind::Other,
@@ -1609,6 +1624,20 @@ mod tests {
             ]
         );
         assert!(db.left_out().iter().all(|l| l.kind == LeftOutKind::StandardId && l.frame.is_none()));
+    }
+
+    #[test]
+    fn an_extended_bo_number_with_bits_29_or_30_set_is_left_out() {
+        // 0xC0000400: bit 31 (extended) and bit 30; can-dbc would keep 0x400.
+        let text = "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: ECU\n\n\
+            BO_ 3221226496 Odd: 8 ECU\n SG_ A : 0|8@1+ (1,0) [0|0] \"\" Vector__XXX\n\n";
+        let db = Database::from_str(text, "e.dbc").expect("DBC");
+        assert!(db.messages().is_empty());
+        assert_eq!(db.left_out()[0].kind, LeftOutKind::ExtendedId);
+        assert_eq!(
+            db.left_out()[0].reason,
+            "e.dbc: message Odd: BO_ ID 0xC0000400 has bits 29 or 30 set: no 29-bit ID"
+        );
     }
 
     /// A message with multiplexor `Mux` (bits 0..8) and `P0`/`P1` sharing

@@ -338,7 +338,11 @@ impl Engine {
                 let mut f = frame(msg);
                 sig.deadline_misses.encode(health.deadline_misses as f64, &mut f.data);
                 sig.max_latency.encode(c.max_latency_ns.div_ceil(1000) as f64, &mut f.data);
-                c.max_latency_ns = 0;
+                // A frame of a late wake may be dropped as stale: the next
+                // one reports the stall too.
+                if !health.catching_up {
+                    c.max_latency_ns = 0;
+                }
                 let age_ms =
                     c.last_valid_tick.map(|t| (tick - t) as f64 * f64::from(self.plan.period_us) * 1e-3);
                 put(&sig.input_age, age_ms, &mut f.data);

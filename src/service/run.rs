@@ -151,9 +151,6 @@ const BACKOFF_MIN: Duration = Duration::from_millis(50);
 const BACKOFF_MAX: Duration = Duration::from_millis(1000);
 const OUT_RING: usize = 1024;
 const RECORD_RING: usize = 8192;
-/// How many ticks after a late wake another late wake still counts as
-/// part of the same stall (one output period of 10 ms at 1 ms ticks).
-const STALL_WINDOW_TICKS: u64 = 10;
 
 pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
@@ -282,7 +279,11 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let result = match (loop_panic, rx_panic) {
         (Some(e), _) => Err(e),
         (None, Some(panic)) => Err(died("receive thread", Some(panic))),
-        (None, None) => io_result.and(record_result),
+        // The record writer's own error says more than "it ended".
+        (None, None) => match (record_result, io_result) {
+            (Err(e), _) => Err(e),
+            (Ok(()), r) => r,
+        },
     };
     if let Err(e) = &result {
         tracing::error!("{e}");
@@ -489,16 +490,17 @@ impl LoopBody {
         // estimates just before the current ones. A shorter miss keeps
         // them (they are less than one period old). After a long stall
         // the loop may need more than one wake to catch up (stepping 600
-        // ticks takes a few ms on a slow CPU): a late wake within
-        // STALL_WINDOW_TICKS of the stall's last tick counts as late as the
+        // ticks takes a few ms on a slow CPU): a late wake within the
+        // shortest output period of the stall's last tick counts as late as the
         // stall, so its frames, which would come out late and back to back
         // with the next ones, are stale too. Beyond that window a late
         // wake counts for itself alone: a loop that keeps waking a little
         // late never stops its output.
         if tick.wake_latency_ns >= self.period_ns {
-            let in_window = tick.index <= self.stall_tick + STALL_WINDOW_TICKS;
+            let window_ticks = (self.min_message_period_ns / self.period_ns).max(1);
+            let in_window = tick.index <= self.stall_tick + window_ticks;
             // The ticks of one wake share its latency, so the window ends
-            // STALL_WINDOW_TICKS after the stall's own last tick; the
+            // one shortest output period after the stall's own last tick; the
             // smaller late wakes inside it do not extend it.
             if !in_window || tick.wake_latency_ns >= self.stall_late_ns {
                 self.stall_late_ns = tick.wake_latency_ns;
@@ -526,7 +528,12 @@ impl LoopBody {
             } else {
                 base_ns + f.tick * period_ns + message_period_ns
             };
-            if out_tx.push(TxFrame { frame: *f, expires_ns }).is_err() {
+            // Stale already: counted, and never queued, so that after a
+            // long stall of several channels the dead frames cannot fill
+            // the ring ahead of the current ones.
+            if expires_ns == 0 {
+                counters.drop_frames(&counters.tx_stale, 1);
+            } else if out_tx.push(TxFrame { frame: *f, expires_ns }).is_err() {
                 counters.drop_frames(&counters.out_ring_full, 1);
             }
         });
