@@ -510,12 +510,18 @@ impl LoopBody {
         } else {
             self.catch_up_late_ns = 0;
         }
-        // An Overrun noted while frames are being dropped is kept for the
-        // first frame that is sent.
+        // An Overrun noted while frames are being dropped is kept through
+        // the stall's window (one shortest output period after its last
+        // tick): a frame emitted then may still be dropped by a transmitter
+        // that is itself catching up, and the first one that gets out must
+        // say Overrun. So one or two frames say it, never none.
+        let window_ticks = (self.min_message_period_ns / self.period_ns).max(1);
+        let in_stall_window =
+            self.stall_late_ns >= self.min_message_period_ns && tick.index <= self.stall_tick + window_ticks;
         let health = LoopHealth {
             deadline_misses: tick.missed_total,
             wake_latency_ns: tick.wake_latency_ns,
-            catching_up: self.catch_up_late_ns >= self.min_message_period_ns,
+            catching_up: self.catch_up_late_ns >= self.min_message_period_ns || in_stall_window,
             dropped_frames: counters.dropped_frames_total.load(Ordering::Relaxed),
             dropped_inputs: counters.dropped_inputs_total.load(Ordering::Relaxed),
         };
