@@ -1248,13 +1248,18 @@ fn shorten(text: &str, max: usize) -> String {
 /// CRC-8 SAE J1850: polynomial 0x1D, initial value 0xFF, final XOR 0xFF.
 /// The check value of b"123456789" is 0x4B.
 pub fn crc8_j1850(bytes: &[u8]) -> u8 {
-    let crc = bytes.iter().fold(0xFFu8, |crc, &b| CRC8_J1850_TABLE[usize::from(crc ^ b)]);
-    crc ^ 0xFF
+    crc8_j1850_of(bytes.iter())
 }
 
-/// CRC-8 SAE J1850 of `a` followed by `b`, without joining them.
-pub fn crc8_j1850_parts(a: &[u8], b: &[u8]) -> u8 {
-    let crc = a.iter().chain(b).fold(0xFFu8, |crc, &x| CRC8_J1850_TABLE[usize::from(crc ^ x)]);
+/// CRC-8 SAE J1850 over every byte of `data` but the one at `skip`, in
+/// order: a checksum byte anywhere in its frame (the input's, checked by
+/// the engine and the receiver, written by `ChannelPlan::input_frame`).
+pub fn crc8_j1850_without(data: &[u8], skip: usize) -> u8 {
+    crc8_j1850_of(data.iter().enumerate().filter(|&(i, _)| i != skip).map(|(_, b)| b))
+}
+
+fn crc8_j1850_of<'a>(bytes: impl Iterator<Item = &'a u8>) -> u8 {
+    let crc = bytes.fold(0xFFu8, |crc, &b| CRC8_J1850_TABLE[usize::from(crc ^ b)]);
     crc ^ 0xFF
 }
 

@@ -156,7 +156,7 @@ impl ChannelPlan {
         if let Some((_, byte)) = self.integrity.checksum
             && byte < n
         {
-            data[byte] = crate::can::codec::crc8_j1850_parts(&data[..byte], &data[byte + 1..n]);
+            data[byte] = crate::can::codec::crc8_j1850_without(&data[..n], byte);
         }
         n
     }

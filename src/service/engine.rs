@@ -384,11 +384,10 @@ fn check_integrity(plan: &ChannelPlan, c: &mut ChannelState, data: &[u8]) -> Res
     if data.len() != plan.input_len {
         return Err(Reject::WrongLength);
     }
-    if let Some((_, byte)) = &plan.integrity.checksum {
-        let crc = crc8_j1850_skipping(data, *byte);
-        if data[*byte] != crc {
-            return Err(Reject::Checksum);
-        }
+    if let Some((_, byte)) = &plan.integrity.checksum
+        && data[*byte] != crate::can::codec::crc8_j1850_without(data, *byte)
+    {
+        return Err(Reject::Checksum);
     }
     if let Some((sig, max_step)) = &plan.integrity.counter {
         let value = sig.extract_raw(data);
@@ -406,12 +405,6 @@ fn check_integrity(plan: &ChannelPlan, c: &mut ChannelState, data: &[u8]) -> Res
         c.lost_inputs = c.lost_inputs.saturating_add(step - 1);
     }
     Ok(())
-}
-
-/// CRC-8 SAE J1850 over every byte of `data` but `skip`, in order.
-fn crc8_j1850_skipping(data: &[u8], skip: usize) -> u8 {
-    let (before, after) = data.split_at(skip.min(data.len()));
-    crate::can::codec::crc8_j1850_parts(before, after.get(1..).unwrap_or(&[]))
 }
 
 fn frame(msg: &OutputMessage) -> OutFrame {

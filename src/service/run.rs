@@ -416,6 +416,8 @@ impl LoopBody {
         let counters = &*self.counters;
         // The tick's time: its deadline on the grid.
         let t_ns = self.base_ns + tick.index * self.period_ns;
+        // The same tick on the wall clock, for the record.
+        let t_us = ((i128::from(t_ns) + self.realtime_offset_ns).max(0) / 1000) as u64;
         for (ch, out) in self.slots.iter_mut().enumerate() {
             out.update();
             let window = out.output_buffer();
@@ -429,15 +431,9 @@ impl LoopBody {
                 counters.inputs_rejected.fetch_add(n, Ordering::Relaxed);
                 // Recorded as frames of this tick, so that a replay of the
                 // record rejects them on the same tick (up to the few kept).
-                if let Some(rec_tx) = self.rec_tx.as_mut() {
-                    let t_us = ((i128::from(t_ns) + self.realtime_offset_ns).max(0) / 1000) as u64;
-                    let kept = window.rejected_len.min(usize::try_from(n).unwrap_or(usize::MAX));
-                    for s in &window.rejected_samples[window.rejected_len - kept..window.rejected_len] {
-                        let r = Recorded { t_us, id: s.id, extended: s.extended, len: s.len, data: s.data };
-                        if rec_tx.push(r).is_err() {
-                            counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
-                        }
-                    }
+                let kept = window.rejected_len.min(usize::try_from(n).unwrap_or(usize::MAX));
+                for s in &window.rejected_samples[window.rejected_len - kept..window.rejected_len] {
+                    record(&mut self.rec_tx, t_us, s, counters);
                 }
             }
             let applied = &mut self.applied[ch];
@@ -470,13 +466,7 @@ impl LoopBody {
                 if lost > 0 {
                     counters.inputs_lost.fetch_add(lost, Ordering::Relaxed);
                 }
-                if let Some(rec_tx) = self.rec_tx.as_mut() {
-                    let t_us = ((i128::from(t_ns) + self.realtime_offset_ns).max(0) / 1000) as u64;
-                    let r = Recorded { t_us, id: s.id, extended: s.extended, len: s.len, data: s.data };
-                    if rec_tx.push(r).is_err() {
-                        counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
+                record(&mut self.rec_tx, t_us, s, counters);
             }
         }
         // Overrun: the loop fell behind by more than the configured
@@ -496,8 +486,9 @@ impl LoopBody {
         // with the next ones, are stale too. Beyond that window a late
         // wake counts for itself alone: a loop that keeps waking a little
         // late never stops its output.
+        // The stall window: one shortest output period, in ticks.
+        let window_ticks = (self.min_message_period_ns / self.period_ns).max(1);
         if tick.wake_latency_ns >= self.period_ns {
-            let window_ticks = (self.min_message_period_ns / self.period_ns).max(1);
             let in_window = tick.index <= self.stall_tick + window_ticks;
             // The ticks of one wake share its latency, so the window ends
             // one shortest output period after the stall's own last tick; the
@@ -515,7 +506,6 @@ impl LoopBody {
         // tick): a frame emitted then may still be dropped by a transmitter
         // that is itself catching up, and the first one that gets out must
         // say Overrun. So one or two frames say it, never none.
-        let window_ticks = (self.min_message_period_ns / self.period_ns).max(1);
         let in_stall_window =
             self.stall_late_ns >= self.min_message_period_ns && tick.index <= self.stall_tick + window_ticks;
         let health = LoopHealth {
@@ -544,6 +534,16 @@ impl LoopBody {
             }
         });
         ControlFlow::Continue(())
+    }
+}
+
+/// Hands a frame the loop consumed at the tick of wall time `t_us` to the
+/// record writer, if recording; a full ring is counted, never waited for.
+fn record(rec_tx: &mut Option<rtrb::Producer<Recorded>>, t_us: u64, s: &InputSample, counters: &Counters) {
+    if let Some(rec_tx) = rec_tx
+        && rec_tx.push(Recorded { t_us, id: s.id, extended: s.extended, len: s.len, data: s.data }).is_err()
+    {
+        counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
     }
 }
 
@@ -583,8 +583,7 @@ impl InputPublisher {
             return;
         };
         let bad_crc = crc_byte.is_some_and(|b| {
-            b < payload.len()
-                && payload[b] != crate::can::codec::crc8_j1850_parts(&payload[..b], &payload[b + 1..])
+            b < payload.len() && payload[b] != crate::can::codec::crc8_j1850_without(payload, b)
         });
         if payload.len() != len || bad_crc {
             window.rejected += 1;
