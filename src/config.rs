@@ -20,9 +20,16 @@ pub const BUNDLED_DBC: &str = include_str!("../dbc/epb-estimator.dbc");
 pub const BUNDLED_CONFIG_NAME: &str = "<bundled>/config/epb-estimator.toml";
 pub const BUNDLED_DBC_NAME: &str = "<bundled>/dbc/epb-estimator.dbc";
 
+/// The prefix of environment overrides: `EPB_ESTIMATOR__SECTION__KEY`.
+pub const ENV_PREFIX: &str = "EPB_ESTIMATOR__";
+
 /// A configuration problem: one line naming the file and the key.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
+    /// An environment override that is not a key, or not a valid value,
+    /// named as it was set: `EPB_ESTIMATOR__MODEL__PIPE_LENGTH_M=100`.
+    #[error("environment {var}: {reason}")]
+    Environment { var: String, reason: String },
     #[error("{file}: cannot read: {reason}")]
     Unreadable { file: String, reason: String },
     #[error("{file}: {reason}")]
@@ -37,6 +44,43 @@ pub enum ConfigError {
 impl ConfigError {
     pub fn is_unreadable(&self) -> bool {
         matches!(self, ConfigError::Unreadable { .. })
+    }
+
+    /// What is wrong, without the file's name.
+    fn reason(&self) -> String {
+        match self {
+            ConfigError::Environment { reason, .. }
+            | ConfigError::Unreadable { reason, .. }
+            | ConfigError::Invalid { reason, .. } => reason.clone(),
+            ConfigError::Named(m) => m.clone(),
+            ConfigError::Model { section, source, .. } => format!("[{section}] {source}"),
+        }
+    }
+}
+
+/// serde's "unknown field `x`, expected one of `a`, `b`, … for key `s`"
+/// as "unknown key `x` in [s]; did you mean `b`?": the near key, not the
+/// list of every key (README "Configuration" lists them).
+fn explain(message: &str) -> String {
+    let Some(rest) = message.strip_prefix("unknown field `") else { return message.to_string() };
+    let Some((unknown, rest)) = rest.split_once('`') else { return message.to_string() };
+    let (expected, section) = match rest.rsplit_once(" for key `") {
+        Some((e, s)) => (e, Some(s.trim_end_matches('`'))),
+        None => (rest, None),
+    };
+    let known: Vec<&str> = expected.split('`').skip(1).step_by(2).collect();
+    let near = known
+        .iter()
+        .map(|k| (strsim::damerau_levenshtein(unknown, k), *k))
+        .filter(|(d, k)| *d <= 2.max(k.len() / 4))
+        .min();
+    let place = match section {
+        Some(s) if !s.is_empty() => format!(" in [{s}]"),
+        _ => " at the top level".to_string(),
+    };
+    match near {
+        Some((_, k)) => format!("unknown key `{unknown}`{place}; did you mean `{k}`?"),
+        None => format!("unknown key `{unknown}`{place} (README \"Configuration\" lists the keys)"),
     }
 }
 
@@ -273,11 +317,36 @@ impl Config {
             }
             None => (BUNDLED_CONFIG_NAME.to_string(), BUNDLED_CONFIG.to_string(), None),
         };
-        let env: config::Map<String, String> =
-            env.into_iter().filter(|(k, _)| k.starts_with("EPB_ESTIMATOR__")).collect();
-        let invalid = |reason: String| ConfigError::Invalid { file: origin.clone(), reason };
+        let env: Vec<(String, String)> = env.into_iter().filter(|(k, _)| k.starts_with(ENV_PREFIX)).collect();
+        let build = |env: &[(String, String)]| Config::build(&origin, &text, base.clone(), env);
+        match build(&env) {
+            Err(e) if !env.is_empty() && !e.is_unreadable() && build(&[]).is_ok() => {
+                // The file alone is fine: blame the override that breaks it,
+                // by its own name, as the user typed it.
+                for var in &env {
+                    if let Err(alone) = build(std::slice::from_ref(var)) {
+                        return Err(ConfigError::Environment {
+                            var: format!("{}={}", var.0, var.1),
+                            reason: alone.reason(),
+                        });
+                    }
+                }
+                Err(e)
+            }
+            result => result,
+        }
+    }
+
+    fn build(
+        origin: &str,
+        text: &str,
+        base: Option<PathBuf>,
+        env: &[(String, String)],
+    ) -> Result<Config, ConfigError> {
+        let invalid = |reason: String| ConfigError::Invalid { file: origin.to_string(), reason };
+        let env: config::Map<String, String> = env.iter().cloned().collect();
         let raw: RawConfig = config::Config::builder()
-            .add_source(config::File::from_str(&text, config::FileFormat::Toml))
+            .add_source(config::File::from_str(text, config::FileFormat::Toml))
             .add_source(
                 config::Environment::with_prefix("EPB_ESTIMATOR")
                     .prefix_separator("__")
@@ -287,8 +356,8 @@ impl Config {
             )
             .build()
             .and_then(|c| c.try_deserialize())
-            .map_err(|e| invalid(one_line(&e.to_string())))?;
-        Config::resolve(origin, raw, base)
+            .map_err(|e| invalid(explain(&one_line(&e.to_string()))))?;
+        Config::resolve(origin.to_string(), raw, base)
     }
 
     fn resolve(origin: String, raw: RawConfig, base: Option<PathBuf>) -> Result<Config, ConfigError> {

@@ -179,6 +179,8 @@ fn main() -> ExitCode {
     };
     match dispatch(cli.command) {
         Ok(()) => ExitCode::SUCCESS,
+        // A broken pipe on standard output: the reader has what it wanted.
+        Err(e) if e.is_quiet() => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("epb-estimator: {e}");
             ExitCode::from(e.status as u8)

@@ -175,7 +175,7 @@ fn too_little_excitation_is_a_clear_error() {
         "no release below contact_kpa = 400 kPa in any log (the lowest measured pressure is 448 kPa): \
          contact_kpa cannot be fitted"
     );
-    assert_eq!(e.exit_status(), 65);
+    assert_eq!(epb_estimator::error::CliError::from(e).status, 65);
 }
 
 #[test]

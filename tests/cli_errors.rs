@@ -88,7 +88,7 @@ fn malformed_logs_exit_65_naming_the_file_line_and_fault() {
         text.extend_from_slice(bad);
         text.extend_from_slice(log_line(3, EPB).as_bytes());
         std::fs::write(dir.path().join(name), &text).unwrap();
-        let out = run_in(dir.path(), &["replay", name], &[]);
+        let out = run_in(dir.path(), &["replay", name, "-o", "out.log"], &[]);
         expect(&out, DATA, &[&format!("{name}:{line}:"), fault], name);
     }
     // A log with no frame of any channel's input: nothing to replay.
@@ -96,7 +96,7 @@ fn malformed_logs_exit_65_naming_the_file_line_and_fault() {
         [("unrelated.log", log_line(1, "0CF00400#0011223344556677")), ("empty.log", String::new())]
     {
         std::fs::write(dir.path().join(name), text).unwrap();
-        let out = run_in(dir.path(), &["replay", name], &[]);
+        let out = run_in(dir.path(), &["replay", name, "-o", "out.log"], &[]);
         expect(&out, DATA, &[name, "no input frame"], name);
     }
 }
@@ -135,11 +135,11 @@ fn odd_but_valid_logs_replay() {
 #[test]
 fn missing_or_unreadable_files_exit_66() {
     let dir = tempfile::tempdir().unwrap();
-    let out = run_in(dir.path(), &["replay", "missing.log"], &[]);
+    let out = run_in(dir.path(), &["replay", "missing.log", "-o", "out.log"], &[]);
     expect(&out, NO_INPUT, &["missing.log", "cannot read"], "missing log");
-    let out = run_in(dir.path(), &["replay", "."], &[]);
+    let out = run_in(dir.path(), &["replay", ".", "-o", "out.log"], &[]);
     expect(&out, NO_INPUT, &["cannot read"], "a directory as the log");
-    let out = run_in(dir.path(), &["replay", "--config", "missing.toml"], &[]);
+    let out = run_in(dir.path(), &["replay", "--config", "missing.toml", "-o", "out.log"], &[]);
     expect(&out, NO_INPUT, &["missing.toml", "cannot read"], "missing config");
     let out = run_in(dir.path(), &["check-config", "--config", "missing.toml"], &[]);
     expect(&out, NO_INPUT, &["missing.toml", "cannot read"], "check-config, missing config");
@@ -216,7 +216,8 @@ fn bad_configurations_and_dbcs_exit_78_naming_the_key() {
     for (name, dbc, body, needles) in &cases {
         let cfg = write_config(d, name, *dbc, body);
         let cfg = cfg.to_str().unwrap();
-        for args in [vec!["check-config", "--config", cfg], vec!["replay", "--config", cfg]] {
+        for args in [vec!["check-config", "--config", cfg], vec!["replay", "--config", cfg, "-o", "out.log"]]
+        {
             let out = run_in(d, &args, &[]);
             let mut needles = needles.clone();
             if *dbc != Some(bad_dbc.to_str().unwrap()) {
@@ -296,4 +297,92 @@ fn bad_usage_exits_2() {
     for args in [vec!["--help"], vec!["--version"], vec!["replay", "--help"]] {
         expect(&run_in(dir.path(), &args, &[]), OK, &[], &format!("{args:?}"));
     }
+}
+
+/// An environment override is named as it was set, with a "did you mean"
+/// for a near key rather than the list of every key; the file is not
+/// blamed for it.
+#[test]
+fn environment_overrides_are_named_in_their_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let cases = [
+        (
+            "EPB_ESTIMATOR__MODEL__PIPE_LENGTH_M",
+            "100",
+            vec!["environment EPB_ESTIMATOR__MODEL__PIPE_LENGTH_M=100", "pipe_length_m", "[0.5, 30]"],
+        ),
+        (
+            "EPB_ESTIMATOR__MODEL__PIPE_LENGHT_M",
+            "10",
+            vec![
+                "EPB_ESTIMATOR__MODEL__PIPE_LENGHT_M=10",
+                "unknown key `pipe_lenght_m` in [model]",
+                "did you mean `pipe_length_m`?",
+            ],
+        ),
+        (
+            "EPB_ESTIMATOR__MODLE__PIPE_LENGTH_M",
+            "10",
+            vec!["EPB_ESTIMATOR__MODLE__PIPE_LENGTH_M=10", "did you mean `model`?"],
+        ),
+        ("EPB_ESTIMATOR__RT__PRIORITY", "high", vec!["EPB_ESTIMATOR__RT__PRIORITY=high", "rt.priority"]),
+    ];
+    for (key, value, needles) in cases {
+        let out = run_in(d, &["check-config"], &[(key, value)]);
+        expect(&out, CONFIG, &needles, key);
+        let line = String::from_utf8_lossy(&out.stderr);
+        assert!(!line.contains("<bundled>") && !line.contains("expected one of"), "{key}: {line}");
+    }
+    // A mistyped key in a file: the file and the near key, not the list.
+    let cfg = write_config(d, "typo.toml", None, "[model]\npipe_lenght_m = 6\n");
+    let out = run_in(d, &["check-config", "--config", cfg.to_str().unwrap()], &[]);
+    expect(
+        &out,
+        CONFIG,
+        &["typo.toml", "unknown key `pipe_lenght_m` in [model]", "did you mean `pipe_length_m`?"],
+        "file",
+    );
+}
+
+/// A broken pipe on standard output ends the command quietly with status
+/// 0, as `head` expects; outputs in folders that do not exist yet are
+/// written there (the folders are made, as `mkdir -p` would).
+#[test]
+fn broken_pipes_end_quietly_and_missing_folders_are_made() {
+    use std::io::Read;
+    use std::process::Stdio;
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    for args in [
+        vec!["simulate", "--scenario", "full-cycle", "--csv", "-"],
+        vec!["replay", "-o", "-"],
+        vec!["replay", "--csv", "-"],
+    ] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_epb-estimator"))
+            .args(&args)
+            .current_dir(d)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn");
+        // Read one chunk, then close the pipe, as `head -1` does.
+        let mut stdout = child.stdout.take().unwrap();
+        let mut first = [0u8; 64];
+        let n = stdout.read(&mut first).expect("read");
+        assert!(n > 0, "{args:?}: nothing written");
+        drop(stdout);
+        let out = child.wait_with_output().expect("wait");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(OK), "{args:?}: {err}");
+        assert!(!err.contains("Broken pipe") && !err.contains("panicked"), "{args:?}: {err}");
+    }
+    let out = run_in(d, &["replay", "-o", "new/deeper/out.log", "--csv", "other/trace.csv"], &[]);
+    expect(&out, OK, &[], "new folders");
+    assert!(std::fs::metadata(d.join("new/deeper/out.log")).unwrap().len() > 10_000);
+    assert!(std::fs::metadata(d.join("other/trace.csv")).unwrap().len() > 10_000);
+    // A folder that cannot be made is exit 74, naming the file.
+    std::fs::write(d.join("plain-file"), "").unwrap();
+    let out = run_in(d, &["replay", "-o", "plain-file/out.log"], &[]);
+    expect(&out, 74, &["plain-file/out.log"], "a file in the way");
 }

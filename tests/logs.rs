@@ -326,7 +326,10 @@ fn compressed_logs_give_the_plain_logs_output_byte_for_byte() {
             run_in(d, &["replay", name, "-o", &format!("{name}.out"), "--csv", &format!("{name}.csv")], &[]);
         expect(&out, OK, &[], name);
         let read = |ext: &str| std::fs::read(d.join(format!("{name}.{ext}"))).expect("an output");
-        (read("out"), read("csv"), stderr(&out).replace(name, "LOG"))
+        // The summary, without the time the replay took.
+        let summary = stderr(&out).replace(name, "LOG");
+        let summary = summary.split(" s of log").next().unwrap_or_default().to_string();
+        (read("out"), read("csv"), summary)
     };
     let plain = run("base.log");
     assert!(plain.0.len() > 10_000 && plain.1.len() > 10_000);
@@ -343,13 +346,13 @@ fn compressed_logs_give_the_plain_logs_output_byte_for_byte() {
     flipped[mid] ^= 0x55;
     write(d, "flipped.log.gz", &flipped);
     for name in ["cut.log.zst", "cut.log.gz", "text.log.gz"] {
-        let out = run_in(d, &["replay", name], &[]);
+        let out = run_in(d, &["replay", name, "-o", "out.log"], &[]);
         expect(&out, DATA, &[&format!("{name}:"), "cannot decompress"], name);
     }
     // A flipped bit may make a bad line before the CRC at the end says so.
-    let out = run_in(d, &["replay", "flipped.log.gz"], &[]);
+    let out = run_in(d, &["replay", "flipped.log.gz", "-o", "out.log"], &[]);
     expect(&out, DATA, &["flipped.log.gz:"], "flipped");
-    let out = run_in(d, &["replay", "missing.log.gz"], &[]);
+    let out = run_in(d, &["replay", "missing.log.gz", "-o", "out.log"], &[]);
     expect(&out, NO_INPUT, &["missing.log.gz", "cannot read"], "missing");
 }
 
@@ -443,14 +446,14 @@ fn a_log_without_the_channels_input_names_where_the_input_is() {
     let mut some_can0 = elsewhere.clone();
     some_can0.insert(0, format!("{} can0 0CF00400#0011223344556677", stamp(&elsewhere[0])));
     write(d, "some-can0.log", join(&some_can0));
-    let out = run_in(d, &["replay", "some-can0.log"], &[]);
+    let out = run_in(d, &["replay", "some-can0.log", "-o", "out.log"], &[]);
     expect(&out, DATA, &["interface can0 has no input frame", "--map can0=can1"], "can0 without input");
     // As --map names it.
-    let out = run_in(d, &["replay", "elsewhere.log", "--map", "can0=can9"], &[]);
+    let out = run_in(d, &["replay", "elsewhere.log", "--map", "can0=can9", "-o", "out.log"], &[]);
     expect(&out, DATA, &["interface can9 (read as can0 by --map) does not appear"], "mapped");
     // And when the input is nowhere, the old message.
     write(d, "none.log", join(&lines(&base).into_iter().filter(|l| !is_input(l)).collect::<Vec<_>>()));
-    let out = run_in(d, &["replay", "none.log"], &[]);
+    let out = run_in(d, &["replay", "none.log", "-o", "out.log"], &[]);
     expect(&out, DATA, &["none.log: no input frame of any channel in the log"], "no input");
     // calibrate says the same.
     let out = run_in(d, &["calibrate", "--lenient", "elsewhere.log"], &[]);
@@ -469,21 +472,37 @@ fn bad_interface_arguments_exit_2() {
         (vec!["--map", "vcan1=can1"], "vcan1 is not the channel's interface can0"),
         (vec!["--interface", "can 0"], "--interface `can 0`"),
     ] {
-        let mut all = vec!["replay", "base.log"];
+        let mut all = vec!["replay", "base.log", "-o", "out.log"];
         all.extend_from_slice(&args);
         let out = run_in(d, &all, &[]);
         expect(&out, USAGE, &[needle], &format!("{args:?}"));
     }
 }
 
+/// With no output named, `replay` says so (exit 2) before it reads the
+/// log: a missing log is not even opened.
 #[test]
-fn replay_without_outputs_checks_the_log_and_prints_the_summary() {
+fn replay_without_outputs_is_a_usage_error_before_the_log_is_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    write(d, "base.log", base_log());
+    for log in ["base.log", "missing.log"] {
+        let out = run_in(d, &["replay", log], &[]);
+        expect(&out, USAGE, &["no output named", "-o FILE", "--csv", "--plot", "--measured"], log);
+        assert!(out.stdout.is_empty());
+    }
+}
+
+/// The summary line on stderr: what was read, used and written, the
+/// channels, the statuses seen and the time.
+#[test]
+fn replay_prints_the_summary_line() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let base = base_log();
     write(d, "base.log", &base);
-    let out = run_in(d, &["replay", "base.log"], &[]);
-    expect(&out, OK, &[], "no outputs");
+    let out = run_in(d, &["replay", "base.log", "-o", "out.log"], &[]);
+    expect(&out, OK, &[], "-o out.log");
     assert!(out.stdout.is_empty());
     let s = summary_of(&base, false);
     let data_lines = base.lines().count() as u64;
@@ -492,15 +511,21 @@ fn replay_without_outputs_checks_the_log_and_prints_the_summary() {
     // 4 s of ticks from the first input frame, and the outputs of each.
     assert!((3900..=4001).contains(&s.ticks), "{}", s.ticks);
     assert!(s.frames_out > 2 * s.ticks / 10);
-    assert_eq!(
-        stderr(&out).trim_end(),
-        format!(
-            "epb-estimator: replay of base.log: {data_lines} frames read, {inputs} input frames used on can0 \
-             (0 rejected), {} ticks, {} frames written; skipped 0 remote, 0 error, 0 CAN FD, 0 CAN XL frames, \
-             0 input frames on other interfaces, 0 malformed lines.",
-            s.ticks, s.frames_out
-        )
+    // One channel: its ticks are each in one status.
+    assert_eq!(s.status_ticks.iter().sum::<u64>(), s.ticks);
+    let text = stderr(&out);
+    let expected = format!(
+        "epb-estimator: replay of base.log: {data_lines} frames read, {inputs} input frames used on can0 \
+         (0 rejected), {} ticks, {} frames written; skipped 0 remote, 0 error, 0 CAN FD, 0 CAN XL frames, \
+         0 input frames on other interfaces, 0 malformed lines; 1 channel, channel-ticks by status: Valid {}; \
+         {:.3} s of log in ",
+        s.ticks,
+        s.frames_out,
+        s.status_ticks[0],
+        s.ticks as f64 * 1e-3
     );
+    assert!(text.starts_with(&expected), "{text}\nexpected to start with\n{expected}");
+    assert!(text.trim_end().ends_with(" s.") && text.lines().count() == 1, "{text}");
 }
 
 /// `replay --measured` accumulates its residuals tick by tick in the one

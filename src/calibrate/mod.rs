@@ -29,7 +29,6 @@ pub use plot::write_plot;
 pub use report::{FitReport, FittedKey};
 pub use residuals::{ResidualReport, RunningStats, Stats, residual_report};
 
-use crate::error::{CliError, exit};
 use crate::model::ParamError;
 
 /// One log, decoded onto the engine's time base by the replay engine
@@ -166,27 +165,4 @@ pub enum CalibrateError {
     /// missing and which key it leaves undetermined.
     #[error("{0}")]
     Excitation(String),
-}
-
-impl CalibrateError {
-    /// The exit status of SPEC.md: 2 for a bad key list, 78 for a bad
-    /// configuration, 65 for logs that cannot be fitted.
-    pub fn exit_status(&self) -> i32 {
-        match self {
-            CalibrateError::NoKeys
-            | CalibrateError::UnknownKey(_)
-            | CalibrateError::DuplicateKey(_)
-            | CalibrateError::NoRoom(_) => exit::USAGE,
-            CalibrateError::InvalidBase(_) => exit::CONFIG,
-            CalibrateError::NoData | CalibrateError::Malformed { .. } | CalibrateError::Excitation(_) => {
-                exit::DATA
-            }
-        }
-    }
-}
-
-impl From<CalibrateError> for CliError {
-    fn from(e: CalibrateError) -> Self {
-        CliError::new(e.exit_status(), format!("calibrate: {e}"))
-    }
 }

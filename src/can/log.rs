@@ -42,8 +42,6 @@ use std::io::{self, BufRead, Read, Write};
 use std::path::Path;
 use std::rc::Rc;
 
-use crate::error::{CliError, exit};
-
 /// The longest line read; the rest of a longer one is skipped unread. A
 /// CAN XL frame of 2048 bytes, the longest candump writes, is about 4.2 kB.
 pub const MAX_LINE: usize = 64 * 1024;
@@ -107,23 +105,35 @@ pub struct LineCounts {
 
 /// Why reading stopped: a line that is not a candump `-L` record (with the
 /// file and line), or the input could not be read or decompressed.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{file}:{line}: {what}")]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LogError {
     pub file: String,
+    /// The line (from 1); 0 when the file could not be opened at all.
     pub line: usize,
     pub what: String,
-    /// The exit status it deserves: 65 for bad data (a malformed line, a
-    /// corrupt or truncated compressed stream), 66 for a file that cannot
-    /// be read.
-    pub status: i32,
+    pub kind: LogErrorKind,
 }
 
-impl From<LogError> for CliError {
-    fn from(e: LogError) -> CliError {
-        CliError::new(e.status, e.to_string())
+/// Whether the log holds bad data or could not be read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LogErrorKind {
+    /// A line that is not candump `-L`, a corrupt or truncated compressed
+    /// stream (exit 65).
+    BadData,
+    /// The file cannot be opened or read (exit 66).
+    Unreadable,
+}
+
+impl std::fmt::Display for LogError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.line {
+            0 => write!(f, "{}: {}", self.file, self.what),
+            line => write!(f, "{}:{line}: {}", self.file, self.what),
+        }
     }
 }
+
+impl std::error::Error for LogError {}
 
 /// What one line is, before the reader counts it.
 enum Parsed<'a> {
@@ -171,8 +181,8 @@ impl State {
         i
     }
 
-    fn error(&self, what: String, status: i32) -> LogError {
-        LogError { file: self.name.clone(), line: self.line, what, status }
+    fn error(&self, what: String, kind: LogErrorKind) -> LogError {
+        LogError { file: self.name.clone(), line: self.line, what, kind }
     }
 
     /// Counts one line and returns its frame, if it is a classic data frame.
@@ -207,7 +217,7 @@ impl State {
                 c.malformed += 1;
                 c.first_malformed.get_or_insert(self.line);
             }
-            Err(why) => return Err(self.error(why, exit::DATA)),
+            Err(why) => return Err(self.error(why, LogErrorKind::BadData)),
         }
         Ok(None)
     }
@@ -288,12 +298,12 @@ impl<R: BufRead> LogReader<R> {
         // Decompressors report a corrupt or truncated stream as InvalidData
         // or UnexpectedEof ([`open_log`] makes zstd's say so too): bad data.
         // Anything else is the file itself failing.
-        let mut st = self.st.error(String::new(), exit::NO_INPUT);
+        let mut st = self.st.error(String::new(), LogErrorKind::Unreadable);
         st.line += 1;
         match e.kind() {
             io::ErrorKind::InvalidData | io::ErrorKind::InvalidInput | io::ErrorKind::UnexpectedEof => {
                 st.what = format!("cannot decompress: {e}");
-                st.status = exit::DATA;
+                st.kind = LogErrorKind::BadData;
             }
             _ => st.what = format!("cannot read: {e}"),
         }
@@ -706,9 +716,14 @@ const READ_BUFFER: usize = 256 * 1024;
 /// (gzip, concatenated members too) or `.zst` (Zstandard) is decompressed
 /// as it is read; anything else is plain candump text. A file that cannot
 /// be opened is exit 66.
-pub fn open_log(path: &Path) -> Result<LogInput, CliError> {
+pub fn open_log(path: &Path) -> Result<LogInput, LogError> {
     let name = path.display().to_string();
-    let cannot = |e: &dyn std::fmt::Display| CliError::no_input(format!("{name}: cannot read: {e}"));
+    let cannot = |e: &dyn std::fmt::Display| LogError {
+        file: name.clone(),
+        line: 0,
+        what: format!("cannot read: {e}"),
+        kind: LogErrorKind::Unreadable,
+    };
     let source = Rc::new(Source::default());
     let (file, size): (Box<dyn Read>, u64) = if path.as_os_str() == "-" {
         (Box::new(io::stdin()), 0)
@@ -847,7 +862,7 @@ mod tests {
         ];
         for (bad, expected) in cases {
             let e = read_all(&format!("{good}{bad}")).unwrap_err();
-            assert_eq!((e.line, e.status), (2, exit::DATA), "{bad}");
+            assert_eq!((e.line, e.kind), (2, LogErrorKind::BadData), "{bad}");
             assert!(e.to_string().starts_with("t.log:2: ") && e.to_string().contains(expected), "{bad}: {e}");
             assert!(!e.to_string().contains('\n'), "{e}");
         }

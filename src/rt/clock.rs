@@ -15,11 +15,10 @@ pub const NS_PER_S: u64 = 1_000_000_000;
 /// Served by the vDSO: no system call, no allocation.
 #[inline]
 pub fn now_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
-    // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always
-    // exists on Linux, so the call cannot fail.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * NS_PER_S + ts.tv_nsec as u64
+    use nix::time::{ClockId, clock_gettime};
+    // CLOCK_MONOTONIC always exists on Linux, so the call cannot fail.
+    let ts = clock_gettime(ClockId::CLOCK_MONOTONIC).unwrap_or(nix::sys::time::TimeSpec::new(0, 0));
+    ts.tv_sec() as u64 * NS_PER_S + ts.tv_nsec() as u64
 }
 
 /// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (an absolute time as
@@ -30,23 +29,16 @@ pub fn now_ns() -> u64 {
 /// simply repeated.
 #[inline]
 pub fn sleep_until_ns(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / NS_PER_S) as libc::time_t,
-        tv_nsec: (deadline_ns % NS_PER_S) as libc::c_long,
-    };
-    loop {
-        // SAFETY: `ts` is a valid timespec; the remainder pointer may be null
-        // with TIMER_ABSTIME.
-        let r = unsafe {
-            libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut())
-        };
-        // clock_nanosleep returns the error number itself, not -1 and errno.
-        // Besides EINTR it can only fail with EINVAL for a malformed
-        // timespec, which the division above rules out.
-        if r != libc::EINTR {
-            return;
-        }
-    }
+    use nix::time::{ClockId, ClockNanosleepFlags, clock_nanosleep};
+    let ts = nix::sys::time::TimeSpec::new(
+        (deadline_ns / NS_PER_S) as libc::time_t,
+        (deadline_ns % NS_PER_S) as libc::c_long,
+    );
+    // Besides EINTR it can only fail with EINVAL for a malformed timespec,
+    // which the division above rules out.
+    while let Err(nix::errno::Errno::EINTR) =
+        clock_nanosleep(ClockId::CLOCK_MONOTONIC, ClockNanosleepFlags::TIMER_ABSTIME, &ts)
+    {}
 }
 
 #[cfg(test)]

@@ -131,9 +131,8 @@ pub fn setup_current_thread(rt: &RtSection) -> ThreadSetup {
     // A SCHED_OTHER thread's sleeps may be extended by up to the timer
     // slack (50 µs by default) for the sake of timer coalescing; the kernel
     // ignores the slack of realtime threads, but the fallback needs it.
-    // SAFETY: prctl with PR_SET_TIMERSLACK takes one integer argument.
-    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) } != 0 {
-        warnings.push(RtWarning::TimerSlack { errno: errno() });
+    if let Err(e) = nix::sys::prctl::set_timerslack(1) {
+        warnings.push(RtWarning::TimerSlack { errno: e as i32 });
     }
 
     let scheduling = if rt.priority > 0 {
@@ -157,12 +156,14 @@ pub fn setup_current_thread(rt: &RtSection) -> ThreadSetup {
     };
 
     let memory_locked = rt.lock_memory && {
-        // SAFETY: mlockall takes flags only.
-        let ok = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0;
-        if !ok {
-            warnings.push(RtWarning::MemoryNotLocked { errno: errno() });
+        use nix::sys::mman::{MlockAllFlags, mlockall};
+        match mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE) {
+            Ok(()) => true,
+            Err(e) => {
+                warnings.push(RtWarning::MemoryNotLocked { errno: e as i32 });
+                false
+            }
         }
-        ok
     };
 
     prefault_stack();
@@ -200,10 +201,6 @@ impl CpuWakeLatencyRequest {
     }
 }
 
-fn errno() -> i32 {
-    io::Error::last_os_error().raw_os_error().unwrap_or(0)
-}
-
 /// SCHED_FIFO at `priority` for the calling thread; the error number on failure.
 pub fn set_fifo(priority: i32) -> Result<(), i32> {
     let param = libc::sched_param { sched_priority: priority };
@@ -216,30 +213,18 @@ pub fn set_fifo(priority: i32) -> Result<(), i32> {
 }
 
 fn rtprio_limit() -> Option<i32> {
-    let mut lim = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
-    // SAFETY: a valid, writable rlimit.
-    if unsafe { libc::getrlimit(libc::RLIMIT_RTPRIO, &mut lim) } != 0 {
-        return None;
-    }
-    Some(lim.rlim_cur.min(99) as i32)
+    let (soft, _hard) = nix::sys::resource::getrlimit(nix::sys::resource::Resource::RLIMIT_RTPRIO).ok()?;
+    Some(soft.min(99) as i32)
 }
 
 /// Pins the calling thread to `cpu` (the receive thread's `[rt] rx_cpu`);
 /// the errno when refused.
 pub fn pin_to_cpu(cpu: usize) -> Result<(), i32> {
-    if cpu >= libc::CPU_SETSIZE as usize {
-        return Err(libc::EINVAL);
-    }
-    // SAFETY: cpu_set_t is plain data; CPU_SET is bounds-checked above;
-    // pid 0 is the calling thread.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-            return Err(errno());
-        }
-    }
-    Ok(())
+    use nix::sched::{CpuSet, sched_setaffinity};
+    let mut set = CpuSet::new();
+    set.set(cpu).map_err(|e| e as i32)?;
+    // Pid 0: the calling thread.
+    sched_setaffinity(nix::unistd::Pid::from_raw(0), &set).map_err(|e| e as i32)
 }
 
 /// Touches [`PREFAULT_STACK_BYTES`] of stack below the caller's frame (or

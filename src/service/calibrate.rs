@@ -218,15 +218,14 @@ pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
             b.set_message(p.to_string());
         }
     };
-    let report = calibrate::fit(&base, &keys, &data, &mut progress)
-        .map_err(|e| CliError::new(e.exit_status(), format!("calibrate: {e}")))?;
+    let report = calibrate::fit(&base, &keys, &data, &mut progress)?;
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    print!("{report}");
+    crate::error::print(&report.to_string())?;
     if let Some(path) = &args.output {
-        std::fs::write(path, report.toml_fragment())
-            .map_err(|e| CliError::io(format!("{}: cannot write: {e}", path.display())))?;
+        crate::error::create_parent(path)?;
+        std::fs::write(path, report.toml_fragment()).map_err(|e| CliError::write(path, &e))?;
     }
     if let Some(path) = &args.plot {
         calibrate::write_plot(path, &data, &base, &report.params).map_err(CliError::io)?;

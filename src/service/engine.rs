@@ -27,6 +27,23 @@ pub enum Status {
     Overrun = 4,
 }
 
+impl Status {
+    /// Every status, in the order of their values.
+    pub const ALL: [Status; 5] =
+        [Status::Valid, Status::InputStale, Status::InputLost, Status::InputInvalid, Status::Overrun];
+
+    /// The name the DBC's value table gives it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Status::Valid => "Valid",
+            Status::InputStale => "InputStale",
+            Status::InputLost => "InputLost",
+            Status::InputInvalid => "InputInvalid",
+            Status::Overrun => "Overrun",
+        }
+    }
+}
+
 /// Why an input frame was not used.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Reject {
@@ -284,6 +301,12 @@ impl Engine {
             Status::Valid
         };
         (status, lost)
+    }
+
+    /// The status channel `ch` has at the current tick, before the step
+    /// (a replay never overruns, so never [`Status::Overrun`]).
+    pub fn status_of(&self, ch: usize) -> Status {
+        Engine::status(&self.plan.channels[ch], &self.channels[ch], self.tick).0
     }
 
     /// The state of channel `ch` at the current tick, before the step.

@@ -74,11 +74,11 @@ pub struct LatencyRun {
 pub fn run(args: &LatencyArgs) -> Result<(), CliError> {
     let cfg = Config::load(args.config.as_deref()).map_err(config_error)?;
     let result = measure(&cfg, args.seconds)?;
-    print!("{}", summary(&result));
+    crate::error::print(&summary(&result))?;
     if let Some(path) = &args.json {
         let text = format!("{}\n", json(&result));
-        std::fs::write(path, text)
-            .map_err(|e| CliError::io(format!("{}: cannot write: {e}", path.display())))?;
+        crate::error::create_parent(path)?;
+        std::fs::write(path, text).map_err(|e| CliError::write(path, &e))?;
     }
     Ok(())
 }
@@ -104,8 +104,7 @@ pub fn measure(cfg: &Config, seconds: f64) -> Result<LatencyRun, CliError> {
                 for w in &thread.setup_report().warnings {
                     eprintln!("epb-estimator: warning: {w}");
                 }
-                // SAFETY: gettid has no preconditions.
-                let tid = unsafe { libc::gettid() };
+                let tid = nix::unistd::gettid().as_raw();
                 (thread.run(&shared, |tick| load.tick(tick)), tid)
             })
             .map_err(|e| CliError::new(crate::error::exit::SOFTWARE, format!("cannot start the loop: {e}")))?

@@ -51,8 +51,7 @@ pub fn compile_plan(config: &crate::config::Config) -> Result<crate::can::plan::
 pub fn check_config(path: Option<&std::path::Path>) -> Result<(), CliError> {
     let config = crate::config::Config::load(path).map_err(config_error)?;
     let plan = compile_plan(&config)?;
-    print!("{}", plan.describe());
-    Ok(())
+    crate::error::print(&plan.describe())
 }
 
 /// Logging for the daemon through tracing: to journald when systemd
@@ -66,7 +65,14 @@ pub fn init_daemon_logging() {
     let journald = std::env::var_os("JOURNAL_STREAM").and_then(|_| tracing_journald::layer().ok());
     let result = match journald {
         Some(layer) => registry.with(layer).try_init(),
-        None => registry.with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr)).try_init(),
+        // Colour only on a terminal: a redirected stderr gets plain text.
+        None => {
+            use std::io::IsTerminal;
+            let layer = tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_ansi(std::io::stderr().is_terminal());
+            registry.with(layer).try_init()
+        }
     };
     let _ = result;
 }

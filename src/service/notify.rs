@@ -24,11 +24,6 @@ use crate::rt::LoopShared;
 /// How often the supervisor looks at the stop flag and the first tick.
 const POLL: Duration = Duration::from_millis(5);
 
-/// Tells systemd the service is up (Type=notify).
-pub fn ready() -> io::Result<()> {
-    sd_notify::notify(&[NotifyState::Ready])
-}
-
 /// Feeds the watchdog (WatchdogSec=).
 pub fn watchdog() -> io::Result<()> {
     sd_notify::notify(&[NotifyState::Watchdog])

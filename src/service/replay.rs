@@ -19,7 +19,7 @@ use crate::can::log::{LineCounts, LogFrame, LogInput, LogReader, MAX_INTERFACES,
 use crate::can::plan::Plan;
 use crate::config::Config;
 use crate::error::CliError;
-use crate::service::engine::{Engine, LoopHealth, Offered, OutFrame};
+use crate::service::engine::{Engine, LoopHealth, Offered, OutFrame, Status};
 use crate::service::plot::Decimator;
 use crate::service::simulate::PlotTraces;
 use crate::service::trace;
@@ -162,6 +162,14 @@ pub struct ReplaySummary {
     pub other_interface_inputs: Vec<(String, u64)>,
     /// The channel's interface.
     pub interface: String,
+    /// The channels replayed.
+    pub channels: usize,
+    /// Channel-ticks spent in each status, indexed by its value.
+    pub status_ticks: [u64; 5],
+    /// From the first input frame to the last tick, in log time (µs).
+    pub log_span_us: u64,
+    /// How long the replay took (set by [`run`]; zero otherwise).
+    pub elapsed: std::time::Duration,
 }
 
 impl ReplaySummary {
@@ -215,6 +223,22 @@ impl std::fmt::Display for ReplaySummary {
                 "; candump reported {} frames dropped by the capture ({} DROPCOUNT lines)",
                 l.dropped_frames, l.drop_notices
             )?;
+        }
+        let seen: Vec<String> = Status::ALL
+            .iter()
+            .filter(|s| self.status_ticks[**s as usize] > 0)
+            .map(|s| format!("{} {}", s.name(), self.status_ticks[*s as usize]))
+            .collect();
+        write!(
+            f,
+            "; {} channel{}, channel-ticks by status: {}; {:.3} s of log",
+            self.channels,
+            if self.channels == 1 { "" } else { "s" },
+            if seen.is_empty() { "none".to_string() } else { seen.join(", ") },
+            self.log_span_us as f64 * 1e-6
+        )?;
+        if !self.elapsed.is_zero() {
+            write!(f, " in {:.3} s", self.elapsed.as_secs_f64())?;
         }
         write!(f, ".")
     }
@@ -347,7 +371,7 @@ pub fn replay_log<R: BufRead>(
             next_progress = reader.position() + (1 << 20);
         }
         if let Some(e) = write_error.take() {
-            return Err(CliError::io(format!("cannot write the output: {e}")));
+            return Err(CliError::write_named("the output", &e));
         }
     }
     summary.lines = reader.counts().clone();
@@ -363,10 +387,12 @@ pub fn replay_log<R: BufRead>(
     // The tick of the last frame is stepped too, so its outputs are sent.
     step(&mut engine, start, period_us, device, out, observer, &mut summary, &mut write_error);
     if let Some(e) = write_error {
-        return Err(CliError::io(format!("cannot write the output: {e}")));
+        return Err(CliError::write_named("the output", &e));
     }
     progress(reader.position());
     summary.ticks = engine.tick();
+    summary.channels = engine.plan().channels.len();
+    summary.log_span_us = summary.ticks * period_us;
     Ok(summary)
 }
 
@@ -413,6 +439,9 @@ fn step(
 ) {
     let t_us = start + engine.tick() * period_us;
     observer.tick(t_us, engine);
+    for ch in 0..engine.plan().channels.len() {
+        summary.status_ticks[engine.status_of(ch) as usize] += 1;
+    }
     engine.step(LoopHealth::default(), &mut |_, f| {
         summary.frames_out += 1;
         if write_error.is_none()
@@ -462,11 +491,18 @@ impl Observer for TraceObserver {
 pub fn open_input(input: Option<&Path>) -> Result<LogInput, CliError> {
     match input {
         None => Ok(LogInput::from_static(DEMO_LOG_NAME, DEMO_LOG.as_bytes())),
-        Some(p) => open_log(p),
+        Some(p) => Ok(open_log(p)?),
     }
 }
 
 pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
+    let started = std::time::Instant::now();
+    if args.output.is_none() && args.csv.is_none() && args.plot.is_none() && args.measured.is_none() {
+        return Err(CliError::usage(
+            "replay: no output named: give -o FILE (frames), --csv FILE (trace), --plot FILE.svg or \
+             --measured MESSAGE.SIGNAL (residuals); `-` is standard output",
+        ));
+    }
     let config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
     let plan = super::compile_plan(&config)?;
     let interfaces = Interfaces::resolve(&config, &args.log)?;
@@ -482,8 +518,8 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
     let params0 = plan.channels[0].params.clone();
     let names: Vec<String> = plan.channels.iter().map(|c| c.name.clone()).collect();
     let io_err = |path: &Path| {
-        let path = path.display().to_string();
-        move |e: std::io::Error| CliError::io(format!("{path}: cannot write: {e}"))
+        let path = path.to_path_buf();
+        move |e: std::io::Error| CliError::write(&path, &e)
     };
     let csv = match &args.csv {
         Some(p) => {
@@ -525,10 +561,7 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
         w.flush().map_err(io_err(p))?;
     }
     if let Some(e) = observer.error.take() {
-        return Err(CliError::io(format!(
-            "{}: cannot write: {e}",
-            args.csv.as_deref().unwrap_or(Path::new("-")).display()
-        )));
+        return Err(CliError::write(args.csv.as_deref().unwrap_or(Path::new("-")), &e));
     }
     if let Some(mut w) = observer.csv.take() {
         let p = args.csv.as_deref().unwrap_or(Path::new("-"));
@@ -544,8 +577,10 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
         super::simulate::write_plot_traces(p, &format!("replay of {name}"), &params0, traces)?;
     }
     if let Some(r) = residuals {
-        print!("{}", r.report(&name)?);
+        crate::error::print(&r.report(&name)?.to_string())?;
     }
+    let mut summary = summary;
+    summary.elapsed = started.elapsed();
     Ok(summary)
 }
 

@@ -160,13 +160,12 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     }
     let interface = args.interface.clone().unwrap_or_else(|| config.can.interface.clone());
     let mut record = match &args.record {
-        Some(p) => Some((
-            std::io::BufWriter::new(
-                std::fs::File::create(p)
-                    .map_err(|e| CliError::io(format!("{}: cannot create: {e}", p.display())))?,
-            ),
-            p.clone(),
-        )),
+        Some(p) => {
+            crate::error::create_parent(p)?;
+            let file = std::fs::File::create(p)
+                .map_err(|e| CliError::io(format!("{}: cannot create: {e}", p.display())))?;
+            Some((std::io::BufWriter::new(file), p.clone()))
+        }
         None => None,
     };
     tracing::info!(

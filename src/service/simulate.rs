@@ -52,7 +52,7 @@ pub fn run(args: &SimulateArgs) -> Result<(), CliError> {
 }
 
 fn write_csv(path: &std::path::Path, channel: &str, rows: &[Row]) -> Result<(), CliError> {
-    let fail = |e: std::io::Error| CliError::io(format!("{}: cannot write: {e}", path.display()));
+    let fail = |e: std::io::Error| CliError::write(path, &e);
     let mut out = trace::create(path).map_err(fail)?;
     writeln!(out, "{}", trace::HEADER).map_err(fail)?;
     for r in rows {

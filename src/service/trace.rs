@@ -33,6 +33,9 @@ pub fn create(path: &std::path::Path) -> std::io::Result<Box<dyn Write>> {
     if path.as_os_str() == "-" {
         Ok(Box::new(std::io::BufWriter::new(std::io::stdout().lock())))
     } else {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
         Ok(Box::new(std::io::BufWriter::new(std::fs::File::create(path)?)))
     }
 }
