@@ -37,6 +37,9 @@ pub enum ConfigError {
     /// A message that already names its file (the DBC codec's).
     #[error("{0}")]
     Named(String),
+    /// A bad command-line value (exit 2), such as `--interface`.
+    #[error("{0}")]
+    Usage(String),
     #[error("{file}: [{section}] {source}")]
     Model { file: String, section: String, source: ParamError },
 }
@@ -52,7 +55,7 @@ impl ConfigError {
             ConfigError::Environment { reason, .. }
             | ConfigError::Unreadable { reason, .. }
             | ConfigError::Invalid { reason, .. } => reason.clone(),
-            ConfigError::Named(m) => m.clone(),
+            ConfigError::Named(m) | ConfigError::Usage(m) => m.clone(),
             ConfigError::Model { section, source, .. } => format!("[{section}] {source}"),
         }
     }
@@ -88,17 +91,37 @@ fn explain(message: &str) -> String {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CanSection {
-    /// SocketCAN interface for `run`.
+    /// The SocketCAN interface of every channel that names none of its own
+    /// (`input_interface`, `output_interfaces`); `--interface` overrides it.
     pub interface: String,
     /// DBC files, merged; relative paths are relative to the config file.
     /// Unset: the bundled dbc/epb-estimator.dbc.
     pub dbc: Option<Vec<PathBuf>>,
+    /// Bridges outside the daemon (a `cangw` rule, a gateway ECU) that
+    /// copy frames from one interface to another: the loop guard counts a
+    /// frame sent on `from` as also on `to` (README "Several buses").
+    pub bridges: Vec<Bridge>,
 }
 
 impl Default for CanSection {
     fn default() -> Self {
-        CanSection { interface: "can0".into(), dbc: None }
+        CanSection { interface: "can0".into(), dbc: None, bridges: Vec::new() }
     }
+}
+
+/// One `[[can.bridges]]` entry: frames on `from` appear on `to` too.
+#[derive(Clone, Debug, Deserialize, PartialEq, Eq)]
+#[serde(deny_unknown_fields)]
+pub struct Bridge {
+    pub from: String,
+    pub to: String,
+}
+
+/// A name that a candump line can carry: not empty, no blanks or
+/// controls. (`run` also needs it to exist: it says so, and retries, when
+/// it does not.)
+pub fn valid_interface_name(name: &str) -> bool {
+    !name.is_empty() && !name.chars().any(|c| c.is_whitespace() || c.is_control())
 }
 
 /// `[rt]`: the loop thread.
@@ -193,6 +216,10 @@ pub struct ChannelSection {
     /// Rewrites the J1939 source address (low byte) of this channel's
     /// output IDs, so that several channels can share the DBC's messages.
     pub output_source_address: Option<u8>,
+    /// The interface the input is read from (default: `[can] interface`).
+    pub input_interface: Option<String>,
+    /// The interfaces the estimates are sent on (default: the input's).
+    pub output_interfaces: Option<Vec<String>>,
     /// Output periods; default: the DBC's GenMsgCycleTime.
     pub pressure_period_ms: Option<u32>,
     pub mechanics_period_ms: Option<u32>,
@@ -295,6 +322,18 @@ pub struct Config {
 }
 
 impl Config {
+    /// `--interface IF`: the interface of every channel that names none.
+    pub fn override_interface(&mut self, interface: Option<&str>) -> Result<(), ConfigError> {
+        let Some(name) = interface else { return Ok(()) };
+        if !valid_interface_name(name) {
+            return Err(ConfigError::Usage(format!(
+                "--interface `{name}`: an interface name has no blanks or control characters"
+            )));
+        }
+        self.can.interface = name.to_string();
+        Ok(())
+    }
+
     /// Loads `path`, or the bundled default when `None`, with environment
     /// overrides from `EPB_ESTIMATOR__…`.
     pub fn load(path: Option<&Path>) -> Result<Config, ConfigError> {
@@ -373,6 +412,22 @@ impl Config {
         if !(0..=99).contains(&raw.rt.priority) {
             return Err(invalid(format!("[rt] priority = {} is outside [0, 99]", raw.rt.priority)));
         }
+        if !valid_interface_name(&raw.can.interface) {
+            return Err(invalid(format!(
+                "[can] interface `{}`: an interface name has no blanks or control characters",
+                raw.can.interface
+            )));
+        }
+        for (i, b) in raw.can.bridges.iter().enumerate() {
+            for name in [&b.from, &b.to] {
+                if !valid_interface_name(name) {
+                    return Err(invalid(format!("[can] bridges[{i}]: `{name}` is not an interface name")));
+                }
+            }
+            if b.from == b.to {
+                return Err(invalid(format!("[can] bridges[{i}]: from and to are both `{}`", b.from)));
+            }
+        }
         if raw.can.dbc.as_ref().is_some_and(Vec::is_empty) {
             return Err(invalid("[can] dbc lists no DBC file".into()));
         }
@@ -412,6 +467,17 @@ impl Config {
             }
             if section.input_source_address.is_some() && section.input_match != InputMatch::Pgn {
                 return Err(invalid(format!("{at}: input_source_address needs input_match = \"pgn\"")));
+            }
+            let names = section.input_interface.iter().chain(section.output_interfaces.iter().flatten());
+            for name in names {
+                if !valid_interface_name(name) {
+                    return Err(invalid(format!(
+                        "{at}: interface `{name}`: an interface name has no blanks or control characters"
+                    )));
+                }
+            }
+            if section.output_interfaces.as_ref().is_some_and(Vec::is_empty) {
+                return Err(invalid(format!("{at}: output_interfaces lists no interface")));
             }
             for (what, p) in [
                 ("pressure_period_ms", section.pressure_period_ms),

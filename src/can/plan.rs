@@ -67,6 +67,8 @@ pub struct OutputMessage {
     /// The CRC-8 SAE J1850 sits in the last byte (a whole byte, of either
     /// byte order).
     pub has_checksum: bool,
+    /// The buses it is sent on, as a bit set over [`Plan::buses`].
+    pub buses: u64,
 }
 
 /// EPBE_Pressure's signals.
@@ -135,6 +137,10 @@ pub struct ChannelPlan {
     pub health: Option<(OutputMessage, HealthSignals)>,
     /// EPBE_LinkHealth, shared the same way; None when not configured.
     pub link_health: Option<(OutputMessage, LinkHealthSignals)>,
+    /// The bus the input is read from, an index into [`Plan::buses`].
+    pub input_bus: usize,
+    /// The buses the estimates are sent on, as a bit set over [`Plan::buses`].
+    pub output_buses: u64,
 }
 
 impl ChannelPlan {
@@ -167,6 +173,9 @@ impl ChannelPlan {
 pub struct Plan {
     pub period_us: u32,
     pub channels: Vec<ChannelPlan>,
+    /// Every interface a channel reads or sends on, inputs first, each
+    /// once (at most [`MAX_BUSES`]); `run` opens each one once.
+    pub buses: Vec<String>,
     pub database: Database,
     pub dbc_names: Vec<String>,
     pub config_origin: String,
@@ -256,9 +265,147 @@ fn input_integrity(
     Ok(integrity)
 }
 
+/// The most interfaces one configuration may name (a bit set of them
+/// travels with each output frame).
+pub const MAX_BUSES: usize = 64;
+
+/// The buses of the configuration: inputs first, in channel order, then
+/// the outputs; with each channel's input bus and output bus set.
+fn resolve_buses(cfg: &Config) -> Result<(Vec<String>, Vec<(usize, u64)>), ConfigError> {
+    let mut buses: Vec<String> = Vec::new();
+    let index = |name: &str, buses: &mut Vec<String>| -> Result<usize, ConfigError> {
+        if let Some(i) = buses.iter().position(|b| b == name) {
+            return Ok(i);
+        }
+        if buses.len() == MAX_BUSES {
+            return Err(invalid(
+                cfg,
+                format!("more than {MAX_BUSES} interfaces named: `{name}` is one too many"),
+            ));
+        }
+        buses.push(name.to_string());
+        Ok(buses.len() - 1)
+    };
+    let inputs: Vec<usize> = cfg
+        .channels
+        .iter()
+        .map(|c| index(c.section.input_interface.as_deref().unwrap_or(&cfg.can.interface), &mut buses))
+        .collect::<Result<_, _>>()?;
+    let mut per_channel = Vec::with_capacity(inputs.len());
+    for (c, input) in cfg.channels.iter().zip(inputs) {
+        let mut set = 0u64;
+        match &c.section.output_interfaces {
+            None => set |= 1 << input,
+            Some(names) => {
+                for name in names {
+                    set |= 1 << index(name, &mut buses)?;
+                }
+            }
+        }
+        per_channel.push((input, set));
+    }
+    Ok((buses, per_channel))
+}
+
+/// The buses a frame sent on the buses `sent` reaches: those, and every
+/// bus a declared bridge copies them to, transitively.
+fn reached(cfg: &Config, buses: &[String], sent: u64) -> u64 {
+    let mut reach = sent;
+    loop {
+        let mut more = reach;
+        for b in &cfg.can.bridges {
+            let from = buses.iter().position(|n| *n == b.from);
+            let to = buses.iter().position(|n| *n == b.to);
+            if let (Some(from), Some(to)) = (from, to)
+                && reach & (1 << from) != 0
+            {
+                more |= 1 << to;
+            }
+        }
+        if more == reach {
+            return reach;
+        }
+        reach = more;
+    }
+}
+
+/// The loop guard: no frame the daemon sends may be taken as input. A
+/// frame sent on a bus is seen by every socket on it (the kernel loops
+/// it back to the daemon's own receive socket) and on every bus a bridge
+/// copies it to, so an output whose ID an input route on any of those
+/// buses matches is refused.
+fn check_loop_guard(cfg: &Config, buses: &[String], channels: &[ChannelPlan]) -> Result<(), ConfigError> {
+    let names = |set: u64| -> String {
+        let v: Vec<&str> =
+            buses.iter().enumerate().filter(|(i, _)| set & (1 << i) != 0).map(|(_, n)| n.as_str()).collect();
+        v.join(", ")
+    };
+    fn outputs(c: &ChannelPlan) -> Vec<&OutputMessage> {
+        [
+            Some(&c.pressure.0),
+            Some(&c.mechanics.0),
+            c.health.as_ref().map(|h| &h.0),
+            c.link_health.as_ref().map(|h| &h.0),
+        ]
+        .into_iter()
+        .flatten()
+        .collect()
+    }
+    // Two messages with one ID on one bus: a receiver could not tell whose.
+    let all: Vec<(usize, &OutputMessage)> =
+        channels.iter().enumerate().flat_map(|(i, c)| outputs(c).into_iter().map(move |m| (i, m))).collect();
+    for (k, (i, a)) in all.iter().enumerate() {
+        for (j, b) in &all[k + 1..] {
+            let both = reached(cfg, buses, a.buses) & reached(cfg, buses, b.buses);
+            if a.id == b.id && a.extended == b.extended && both != 0 {
+                return Err(invalid(
+                    cfg,
+                    format!(
+                        "channels[{j}] ({}): {} would be sent with ID 0x{:X} on {} like {} of channels[{i}] \
+                         ({}): set output_source_address, or send them on other interfaces",
+                        channels[*j].name,
+                        b.name,
+                        b.id,
+                        names(both),
+                        a.name,
+                        channels[*i].name
+                    ),
+                ));
+            }
+        }
+    }
+    for (i, c) in channels.iter().enumerate() {
+        for m in outputs(c) {
+            let reach = reached(cfg, buses, m.buses);
+            for (j, input) in channels.iter().enumerate() {
+                if reach & (1 << input.input_bus) == 0 || !input.route.matches(m.id, m.extended) {
+                    continue;
+                }
+                let bus = &buses[input.input_bus];
+                let how = if m.buses & (1 << input.input_bus) != 0 {
+                    format!("sent on {bus}")
+                } else {
+                    format!("sent on {} and bridged to {bus} ([can] bridges)", names(m.buses))
+                };
+                return Err(invalid(
+                    cfg,
+                    format!(
+                        "channels[{i}] ({}): output {} (0x{:X}) is {how}, where channels[{j}] ({}) takes \
+                         input {} (0x{:X}): the daemon would read its own frames; use other IDs \
+                         (output_source_address, input_source_address) or other interfaces",
+                        c.name, m.name, m.id, input.name, input.input_message, input.route.id
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 impl Plan {
     /// Loads the DBC files of `cfg` and compiles every channel.
     pub fn compile(cfg: &Config) -> Result<Plan, ConfigError> {
+        let (buses, channel_buses) = resolve_buses(cfg)?;
         let mut database = Database::default();
         let mut dbc_names = Vec::new();
         for source in &cfg.dbc {
@@ -282,6 +429,7 @@ impl Plan {
         for (i, ch) in cfg.channels.iter().enumerate() {
             let s = &ch.section;
             let at = format!("channels[{i}] ({})", s.name);
+            let (input_bus, output_buses) = channel_buses[i];
             // A message a channel uses is held to every rule: it must have
             // compiled, and no other definition of its name or frame may
             // have been left out (which one would the bus mean?).
@@ -400,6 +548,7 @@ impl Plan {
                     template,
                     counter,
                     has_checksum,
+                    buses: output_buses,
                 })
             };
             let p_msg = message("pressure_message", &s.pressure_message)?;
@@ -422,7 +571,14 @@ impl Plan {
             );
             let h_msg = message("health_message", &s.health_message)?;
             let health_out = output("health_message", &s.health_message, s.health_period_ms)?;
-            let shared = channels.iter().any(|c| c.health.as_ref().is_some_and(|h| h.0.id == health_out.id));
+            // A health message shared by several channels is sent once, by
+            // the first, on all their buses.
+            let owner =
+                channels.iter_mut().find_map(|c| c.health.as_mut().filter(|h| h.0.id == health_out.id));
+            let shared = owner.is_some();
+            if let Some(h) = owner {
+                h.0.buses |= output_buses;
+            }
             let health = (!shared)
                 .then(|| -> Result<_, ConfigError> {
                     Ok((
@@ -446,9 +602,10 @@ impl Plan {
                 Some(name) => {
                     let l_msg = message("link_health_message", name)?;
                     let out = output("link_health_message", name, s.link_health_period_ms)?;
-                    let shared =
-                        channels.iter().any(|c| c.link_health.as_ref().is_some_and(|h| h.0.id == out.id));
-                    if shared {
+                    let owner =
+                        channels.iter_mut().find_map(|c| c.link_health.as_mut().filter(|h| h.0.id == out.id));
+                    if let Some(h) = owner {
+                        h.0.buses |= output_buses;
                         None
                     } else {
                         Some((
@@ -473,19 +630,6 @@ impl Plan {
                     }
                 }
             };
-            for other in &channels {
-                for (a, b) in [(&pressure.0, &other.pressure.0), (&mechanics.0, &other.mechanics.0)] {
-                    if a.id == b.id {
-                        return Err(invalid(
-                            cfg,
-                            format!(
-                                "{at}: {} would be sent with ID 0x{:X} like channel {}: set output_source_address",
-                                a.name, a.id, other.name
-                            ),
-                        ));
-                    }
-                }
-            }
             let model = Model::with_tick(&ch.model, f64::from(period_us) * 1e-6).map_err(|source| {
                 ConfigError::Model { file: cfg.origin.clone(), section: format!("{at} model"), source }
             })?;
@@ -511,10 +655,21 @@ impl Plan {
                 mechanics,
                 health,
                 link_health,
+                input_bus,
+                output_buses,
             });
         }
+        check_loop_guard(cfg, &buses, &channels)?;
         let warnings = database.left_out_summary();
-        Ok(Plan { period_us, channels, database, dbc_names, config_origin: cfg.origin.clone(), warnings })
+        Ok(Plan {
+            period_us,
+            channels,
+            buses,
+            database,
+            dbc_names,
+            config_origin: cfg.origin.clone(),
+            warnings,
+        })
     }
 
     /// The channels whose input this frame is, in channel order.

@@ -18,7 +18,11 @@ use crate::error::CliError;
 /// A configuration error at the edge: 66 for a file that cannot be read,
 /// 78 for one that is wrong.
 pub fn config_error(e: ConfigError) -> CliError {
-    if e.is_unreadable() { CliError::no_input(e.to_string()) } else { CliError::config(e.to_string()) }
+    match e {
+        ConfigError::Usage(m) => CliError::usage(m),
+        e if e.is_unreadable() => CliError::no_input(e.to_string()),
+        e => CliError::config(e.to_string()),
+    }
 }
 
 /// A progress bar on standard error for long inputs, when it is a terminal.
