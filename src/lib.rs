@@ -2,7 +2,7 @@
 //! spring brake chamber, from the EPB module's own pressure on CAN.
 //!
 //! The layout is the architecture (see ARCHITECTURE.md):
-//! - [`model`]: the physics of MODEL.md, pure, no I/O; one tick = 1 ms.
+//! - [`model`]: the physics of docs/model.md, pure, no I/O; one tick = 1 ms.
 //! - [`can`]: the DBC codec, candump logs, SocketCAN.
 //! - [`rt`]: the realtime loop, clocks and latency statistics.
 //! - [`service`]: wires configuration, CAN and the loop into `run`,

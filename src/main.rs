@@ -26,7 +26,7 @@ enum Command {
         /// Configuration file (default: the bundled one).
         #[arg(long)]
         config: Option<PathBuf>,
-        /// A MODEL.md scenario: full-release, partial-release, full-cycle,
+        /// A reference scenario (docs/model.md §9): full-release, partial-release, full-cycle,
         /// two-step, partial-cycle, full-release-long-pipe.
         #[arg(long, conflicts_with = "profile", required_unless_present = "profile")]
         scenario: Option<String>,

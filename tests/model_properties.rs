@@ -1,6 +1,6 @@
 //! Properties of the tick over random valid parameter sets and random
-//! profiles (proptest), and mass conservation against MODEL.md's own
-//! bookkeeping.
+//! profiles (proptest), and mass conservation against the model's own
+//! bookkeeping (docs/model.md §4, §6.2).
 
 mod common;
 
@@ -86,7 +86,7 @@ proptest! {
                 Phase::FullStroke
             };
             prop_assert_eq!(e.phase, expected_phase);
-            // The hysteresis band of MODEL.md: x_rel(pg) ≤ x ≤ x_rel(pg − H).
+            // The hysteresis band of docs/model.md §5.3: x_rel(pg) ≤ x ≤ x_rel(pg − H).
             let pg = e.p_chamber_kpa * 1e3;
             let x = e.stroke_mm * 1e-3;
             prop_assert!(x >= oracle.x_rel(pg).0 - 1e-9, "below the release branch at {} s", r.t_s);
@@ -95,7 +95,7 @@ proptest! {
     }
 }
 
-/// The change of air mass in pipe and chamber (MODEL.md's bookkeeping:
+/// The change of air mass in pipe and chamber (docs/model.md §4 and §6.2:
 /// V_pipe/(γRT)·Δp_pipe, and eq. 3.15 for the chamber) equals the integral
 /// of the flow through nozzle 1, to 0.05 % of the mass exchanged (the
 /// 1 ms trapezoid rule of the test itself leaves about 0.005 %).

@@ -1,4 +1,4 @@
-//! The 1 ms tick held to a tight-tolerance integration of MODEL.md
+//! The 1 ms tick held to a tight-tolerance integration of docs/model.md
 //! (tests/common/oracle.rs) at every row: 0.5 kPa for pipe and chamber,
 //! 0.1 mm for the stroke (issue 2, "Must show").
 
@@ -123,7 +123,7 @@ fn oracle_converges() {
 
 #[test]
 fn full_release_matches_model_md_figures() {
-    // MODEL.md: ≈545 kPa 0.3 s after the step, within 10 kPa of 50 kPa about
+    // docs/model.md §9.3: ≈545 kPa 0.3 s after the step, within 10 kPa of 50 kPa about
     // 1.5 s after it, final stroke ≈24 mm.
     let model = Model::new(&ModelParams::default()).unwrap();
     let rows = simulate(&model, &Scenario::by_name("full-release").unwrap().profile());
@@ -139,7 +139,7 @@ fn full_release_matches_model_md_figures() {
 
 #[test]
 fn full_cycle_shows_the_hysteresis_band() {
-    // MODEL.md: the 5 mm stroke is passed at ≈467 kPa on release and ≈537 kPa
+    // docs/model.md §9.3: the 5 mm stroke is passed at ≈467 kPa on release and ≈537 kPa
     // on supply.
     let model = Model::new(&ModelParams::default()).unwrap();
     let rows = simulate(&model, &Scenario::by_name("full-cycle").unwrap().profile());

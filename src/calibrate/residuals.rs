@@ -10,7 +10,7 @@ use crate::model::{Model, ModelParams};
 /// The estimated chamber pressure (gauge kPa) at every tick of `m` that
 /// carries a measurement, in order: the state at t_k before the step to
 /// t_k+1, from rest at the first EPB sample and again wherever the engine
-/// started its model again (MODEL.md "Time base", as the engine steps it).
+/// started its model again (docs/model.md §7.1, as the engine steps it).
 pub fn predict_into(model: &Model, m: &Manoeuvre, out: &mut Vec<f64>) {
     out.clear();
     predict(model, m, &mut |_, estimate, measured| {

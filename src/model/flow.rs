@@ -1,11 +1,12 @@
-//! Mass flow through a restriction (MODEL.md "Flow through a restriction";
-//! thesis eq. 3.8–3.12 with correction 1 and the laminar band of
-//! correction 4), with its partial derivatives for the implicit step.
+//! Mass flow through a restriction (docs/model.md §3; thesis eq. 3.6 and
+//! 3.8–3.13 with the exponent corrected as in §8.1 and the laminar band of
+//! §8.4), with its partial derivatives for the implicit step (§3.5).
 
 use super::params::Derived;
 
 /// Flow coefficient Cm(r) outside the laminar band: choked for r ≤ b_cr,
-/// subsonic above (thesis eq. 3.10 with the exponent (γ+1)/γ).
+/// subsonic above (thesis eq. 3.10 with the exponent (γ+1)/γ; docs/model.md
+/// §3.3, §8.1).
 pub fn cm_turbulent(d: &Derived, r: f64) -> f64 {
     if r <= d.b_cr {
         d.c_ch
@@ -16,14 +17,14 @@ pub fn cm_turbulent(d: &Derived, r: f64) -> f64 {
     }
 }
 
-/// Cm(r) over the whole range, laminar band included.
+/// Cm(r) over the whole range, laminar band included (docs/model.md §3.3).
 pub fn cm(d: &Derived, r: f64) -> f64 {
     if r > d.b_lam { d.c_lam * (1.0 - r) } else { cm_turbulent(d, r) }
 }
 
 /// Mass flow from node a to node b (kg/s, negative when b → a) through a
 /// restriction of Cd·A = `k` (m²), and its derivatives with respect to
-/// `p_a` and `p_b` (kg/(s·Pa)).
+/// `p_a` and `p_b` (kg/(s·Pa)); docs/model.md §3.4–§3.5.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Flow {
     pub m_dot: f64,
@@ -31,7 +32,8 @@ pub struct Flow {
     pub d_pb: f64,
 }
 
-/// ṁ = s·Cd·Cm(r)·A·p_h (MODEL.md), with ∂ṁ/∂p_a and ∂ṁ/∂p_b.
+/// ṁ = s·Cd·Cm(r)·A·p_h (docs/model.md §3.4), with ∂ṁ/∂p_a and ∂ṁ/∂p_b
+/// (§3.5).
 ///
 /// With F(p_h, p_l) = p_h·Cm(p_l/p_h): ∂F/∂p_l = Cm'(r) and
 /// ∂F/∂p_h = Cm(r) − r·Cm'(r).

@@ -1,9 +1,9 @@
-//! The physics of MODEL.md: nozzle, pipe, nozzle and spring chamber, stepped
+//! The physics of docs/model.md: nozzle, pipe, nozzle and spring chamber, stepped
 //! one tick (1 ms of model time) at a time. Pure: no I/O, no allocation in
 //! [`Model::tick`], which is the one stepping function that `simulate`,
 //! `replay`, `run`, `latency` and `calibrate` all call.
 //!
-//! # Integration scheme
+//! # Integration scheme (docs/model.md §7)
 //! The pipe is a small volume between two restrictions. Near pressure
 //! equalisation the restrictions become laminar conductances, and the pipe's
 //! eigenvalue (G₁ + G₂)/C_pipe reaches 10³/s with the defaults and 10⁵/s
@@ -30,8 +30,9 @@
 //! range by [`MAX_SUBSTEPS`]. tests/model_vs_oracle.rs holds the result to
 //! a tight-tolerance integration at every row.
 //! The piston position is advanced after each substep with the play
-//! operator of MODEL.md; within a substep it is held, and the branch it is
-//! pushed along sets the chamber capacitance (thesis eq. 3.15, correction 2).
+//! operator of docs/model.md §5.3; within a substep it is held, and the branch
+//! it is pushed along sets the chamber capacitance (thesis eq. 3.15 with the
+//! sign of docs/model.md §8.2; §6.2–§6.3, §7.5).
 
 pub mod flow;
 pub mod params;
@@ -45,7 +46,7 @@ use flow::flow;
 use piston::{clamp_force_n, compliance, play, x_release};
 
 /// The fewest substeps per tick, enough for the defaults (see the module
-/// documentation).
+/// documentation and docs/model.md §7.4).
 pub const MIN_SUBSTEPS: u32 = 4;
 
 /// The most substeps per tick: what the stiffest set of the documented
@@ -58,12 +59,12 @@ pub const MAX_SUBSTEPS: u32 = 256;
 const SUBSTEPS_PER_TAU: f64 = 128.0;
 
 /// The substep count for a parameter set: τ/128 per substep, within
-/// [MIN_SUBSTEPS, MAX_SUBSTEPS].
+/// [MIN_SUBSTEPS, MAX_SUBSTEPS] (docs/model.md §7.4).
 pub fn substeps_for(d: &Derived) -> u32 {
     substeps_for_tick(d, TICK_S)
 }
 
-/// As [`substeps_for`] for a tick of `tick_s` seconds.
+/// As [`substeps_for`] for a tick of `tick_s` seconds (docs/model.md §7.4).
 pub fn substeps_for_tick(d: &Derived, tick_s: f64) -> u32 {
     let tau_pipe = d.c_pipe / ((d.k_n1 + d.k_n2) * d.c_ch);
     let c_chamber_min = (d.v_max_m3 - d.area_piston_m2 * d.x_max_m) / (d.gamma * d.rt);
@@ -72,7 +73,7 @@ pub fn substeps_for_tick(d: &Derived, tick_s: f64) -> u32 {
     (n as u32).clamp(MIN_SUBSTEPS, MAX_SUBSTEPS)
 }
 
-/// The length of one tick: 1 ms of model time (MODEL.md "Time base").
+/// The length of one tick: 1 ms of model time (docs/model.md §7.1).
 pub const TICK_S: f64 = 1e-3;
 
 /// ROS2's γ = 1 + 1/√2.
@@ -107,12 +108,14 @@ pub struct Model {
 }
 
 impl Model {
-    /// Validates `params` and compiles them for ticks of [`TICK_S`].
+    /// Validates `params` (docs/model.md §2.2) and compiles them for ticks of
+    /// [`TICK_S`] (§7.1, §7.4).
     pub fn new(params: &ModelParams) -> Result<Model, ParamError> {
         Model::with_tick(params, TICK_S)
     }
 
-    /// As [`Model::new`] for another tick length (`[rt] period_us`).
+    /// As [`Model::new`] for another tick length (`[rt] period_us`;
+    /// docs/model.md §7.1).
     pub fn with_tick(params: &ModelParams, tick_s: f64) -> Result<Model, ParamError> {
         params.validate()?;
         let mut m = Model::with_substeps(params, substeps_for_tick(&Derived::new(params), tick_s))?;
@@ -123,7 +126,7 @@ impl Model {
 
     /// A tick of `tick_s` in `substeps` substeps (the fit holds the count
     /// at a floor so that the finite differences of a Jacobian integrate
-    /// alike).
+    /// alike; docs/model.md §7.4).
     pub fn with_tick_and_substeps(
         params: &ModelParams,
         tick_s: f64,
@@ -136,7 +139,7 @@ impl Model {
     }
 
     /// As [`Model::new`] with another substep count (for the accuracy study
-    /// in tests/oracle.rs and the bench).
+    /// in tests/oracle.rs and the bench; docs/model.md §7.4).
     pub fn with_substeps(params: &ModelParams, substeps: u32) -> Result<Model, ParamError> {
         params.validate()?;
         let substeps = substeps.max(1);
@@ -149,33 +152,35 @@ impl Model {
         })
     }
 
-    /// The model time one tick advances (s).
+    /// The model time one tick advances (s; docs/model.md §7.1).
     pub fn tick_s(&self) -> f64 {
         self.tick_s
     }
 
-    /// Substeps per tick for this parameter set.
+    /// Substeps per tick for this parameter set (docs/model.md §7.4).
     pub fn substeps(&self) -> u32 {
         self.substeps
     }
 
+    /// The parameter set (docs/model.md §2.1).
     pub fn params(&self) -> &ModelParams {
         &self.params
     }
 
+    /// The derived constants (docs/model.md §2.3).
     pub fn derived(&self) -> &Derived {
         &self.d
     }
 
-    /// MODEL.md "Initial state": pipe and chamber at the first EPB sample,
-    /// piston on the release branch at that pressure.
+    /// The initial state of docs/model.md §7.1: pipe and chamber at the first
+    /// EPB sample, piston on the release branch at that pressure.
     pub fn initial_state(&self, p_epb_kpa: f64) -> State {
         let p = self.d.p_atm_pa + p_epb_kpa * 1e3;
         State { p_pipe_pa: p, p_chamber_pa: p, x_m: x_release(&self.d, p - self.d.p_atm_pa).0 }
     }
 
     /// Advances `s` by one tick (1 ms unless built [`Model::with_tick`]) with the EPB pressure `p_epb_kpa`
-    /// (gauge) held over it. Fixed cost, no allocation.
+    /// (gauge) held over it (docs/model.md §7.1–§7.2). Fixed cost, no allocation.
     #[inline]
     pub fn tick(&self, s: &mut State, p_epb_kpa: f64) {
         let p_epb = self.d.p_atm_pa + p_epb_kpa * 1e3;
@@ -184,14 +189,15 @@ impl Model {
         }
     }
 
-    /// The right-hand side (dp_pipe/dt, dp_c/dt) of MODEL.md "Pipe" and
-    /// "Chamber" with the piston held at `x`, and its Jacobian.
+    /// The right-hand side (dp_pipe/dt, dp_c/dt) of docs/model.md §4 and
+    /// §6.2 with the piston held at `x`, and its Jacobian (§7.3).
     #[inline]
     fn rhs(&self, p_epb: f64, p_pipe: f64, p_c: f64, x: f64) -> ([f64; 2], [[f64; 2]; 2]) {
         let d = &self.d;
         let m1 = flow(d, d.k_n1, p_epb, p_pipe);
         let m2 = flow(d, d.k_n2, p_pipe, p_c);
-        // Thesis eq. 3.15 with correction 2: the piston adds to the capacitance.
+        // Thesis eq. 3.15 with the sign of docs/model.md §8.2: the piston adds
+        // to the capacitance.
         let s = compliance(d, x, p_c - d.p_atm_pa, m2.m_dot);
         let v_c = d.v_max_m3 - d.area_piston_m2 * x;
         let c_c = v_c / (d.gamma * d.rt) + p_c * d.area_piston_m2 * s / d.rt;
@@ -200,7 +206,7 @@ impl Model {
         (f, j)
     }
 
-    /// One ROS2 substep of length h:
+    /// One ROS2 substep of length h (docs/model.md §7.2):
     /// (I − γhJ)·k₁ = f(yₙ); (I − γhJ)·k₂ = f(yₙ + h·k₁) − 2k₁;
     /// yₙ₊₁ = yₙ + 3/2·h·k₁ + 1/2·h·k₂; then the play operator moves x.
     #[inline]
@@ -220,7 +226,7 @@ impl Model {
         s.x_m = play(&self.d, s.x_m, s.p_chamber_pa - self.d.p_atm_pa);
     }
 
-    /// The estimate of a state in user units.
+    /// The estimate of a state in user units (docs/model.md §1.2).
     pub fn estimate(&self, s: &State) -> Estimate {
         let d = &self.d;
         Estimate {

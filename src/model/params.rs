@@ -1,10 +1,11 @@
-//! Model parameters (MODEL.md "Defaults"): the configuration keys with their
+//! Model parameters (docs/model.md §2): the configuration keys with their
 //! units in the names, their documented valid ranges, and the SI constants
 //! derived from them once at load time.
 //!
 //! A set is validated as a whole: each key against its range, then the
 //! relations between keys (contact below threshold, free stroke below the
-//! maximum stroke, a chamber that keeps a positive volume at full stroke).
+//! maximum stroke, a chamber that keeps a positive volume at full stroke;
+//! docs/model.md §2.2).
 //! A failure is a [`ParamError`] naming the key.
 
 use serde::{Deserialize, Serialize};
@@ -62,7 +63,8 @@ pub struct ModelParams {
 }
 
 impl Default for ModelParams {
-    /// MODEL.md's defaults: thesis Table 5.1 and the truck Mjölner.
+    /// The defaults of docs/model.md §2.1: thesis Table 5.1, the truck
+    /// Mjölner and this project's own choices.
     fn default() -> Self {
         Self {
             gamma: 1.4,
@@ -87,7 +89,8 @@ impl Default for ModelParams {
     }
 }
 
-/// A key's documented valid range. `open_low`/`open_high` exclude the bound.
+/// A key's documented valid range (docs/model.md §2.1). `open_low`/`open_high`
+/// exclude the bound.
 #[derive(Clone, Copy, Debug)]
 pub struct Range {
     pub low: f64,
@@ -109,13 +112,14 @@ impl Range {
         Range { low, high, open_low: true, open_high: false, note }
     }
 
+    /// Whether `v` is finite and inside the range (docs/model.md §2.1).
     pub fn contains(&self, v: f64) -> bool {
         let above = if self.open_low { v > self.low } else { v >= self.low };
         let below = if self.open_high { v < self.high } else { v <= self.high };
         v.is_finite() && above && below
     }
 
-    /// `(0.5, 1)`, `[0, 300]`, … as in the documentation.
+    /// `(0.5, 1)`, `[0, 300]`, … as in the documentation (docs/model.md §2.1).
     pub fn describe(&self) -> String {
         format!(
             "{}{}, {}{}",
@@ -127,9 +131,10 @@ impl Range {
     }
 }
 
-/// Every key, its range and its meaning, in MODEL.md's order. This table is
-/// the single source of the documented ranges: validation, `--set`,
-/// `check-config` and the README's table all read it.
+/// Every key, its range and its meaning, in the order of docs/model.md §2.1,
+/// which copies this table. It is the single source of the documented
+/// ranges: validation, `--set`, `check-config` and the README's table all
+/// read it.
 pub const KEYS: &[(&str, Range)] = &[
     ("gamma", Range::open_low(1.0, 1.67, "ratio of specific heats; 1.4 for air")),
     ("gas_constant_j_per_kg_k", Range::closed(100.0, 1000.0, "specific gas constant; 287 for air")),
@@ -188,12 +193,12 @@ pub enum ParamError {
 }
 
 impl ModelParams {
-    /// The value of `key`, or `None` for a key that MODEL.md lacks.
+    /// The value of `key`, or `None` for a key that is not in docs/model.md §2.1.
     pub fn get(&self, key: &str) -> Option<f64> {
         self.field(key).map(|f| f(self))
     }
 
-    /// Sets one key (for `--set KEY=VALUE` and calibration). Does not
+    /// Sets one key of docs/model.md §2.1 (for `--set KEY=VALUE` and calibration). Does not
     /// validate: call [`ModelParams::validate`] once all keys are set.
     pub fn set(&mut self, key: &str, value: f64) -> Result<(), ParamError> {
         let slot = self.field_mut(key).ok_or_else(|| ParamError::UnknownKey(key.to_string()))?;
@@ -201,7 +206,7 @@ impl ModelParams {
         Ok(())
     }
 
-    /// Parses `KEY=VALUE` and sets it.
+    /// Parses `KEY=VALUE` and sets it (keys of docs/model.md §2.1).
     pub fn set_assignment(&mut self, assignment: &str) -> Result<(), ParamError> {
         let (key, text) =
             assignment.split_once('=').ok_or_else(|| ParamError::UnknownKey(assignment.to_string()))?;
@@ -241,7 +246,7 @@ impl ModelParams {
     }
 
     /// Checks every key against its range (the [`KEYS`] table) and then the
-    /// relations between keys.
+    /// relations between keys (docs/model.md §2.2).
     pub fn validate(&self) -> Result<(), ParamError> {
         for (key, range) in KEYS {
             let value = self.get(key).unwrap_or(f64::NAN);
@@ -279,7 +284,8 @@ impl ModelParams {
     }
 }
 
-/// Constants derived once from a validated [`ModelParams`], in SI units.
+/// Constants derived once from a validated [`ModelParams`], in SI units
+/// (docs/model.md §2.3).
 #[derive(Clone, Copy, Debug)]
 pub struct Derived {
     pub gamma: f64,
@@ -304,9 +310,9 @@ pub struct Derived {
     pub c_pipe: f64,
     pub area_piston_m2: f64,
     pub v_max_m3: f64,
-    /// Spring preload F_kpl = P_th·A_p (N).
+    /// Spring preload F_kpl = P_th·A_p (N; docs/model.md §5.1).
     pub f_kpl_n: f64,
-    /// Spring rate K_p = (P_th − P_ct)·A_p/x_ct (N/m).
+    /// Spring rate K_p = (P_th − P_ct)·A_p/x_ct (N/m; docs/model.md §5.1).
     pub k_p: f64,
     pub k_fb: f64,
     pub x_ct_m: f64,
@@ -315,6 +321,8 @@ pub struct Derived {
 }
 
 impl Derived {
+    /// The derived constants of docs/model.md §2.3 (flow constants §3.2–§3.3,
+    /// pipe §4, spring §5.1).
     pub fn new(p: &ModelParams) -> Self {
         let g = p.gamma;
         let rt = p.gas_constant_j_per_kg_k * p.temperature_k;

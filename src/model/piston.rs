@@ -1,14 +1,14 @@
 //! The piston: quasi-static force balance (thesis eq. 3.16–3.24, inertia
 //! neglected), the seal-friction play operator and the piston phase
-//! (MODEL.md "Piston" and "Phase").
+//! (docs/model.md §5; the compliance for the chamber, §6.3).
 
 use super::params::Derived;
 
-/// Stroke tolerance of the phase boundaries (MODEL.md "Phase"): 0.01 mm.
+/// Stroke tolerance of the phase boundaries (docs/model.md §5.5): 0.01 mm.
 const PHASE_TOL_M: f64 = 1e-5;
 
 /// The release-branch position x_rel(pg) (m) and its slope −dx/dp (m/Pa)
-/// at gauge chamber pressure `pg_pa`.
+/// at gauge chamber pressure `pg_pa` (docs/model.md §5.2).
 #[inline]
 pub fn x_release(d: &Derived, pg_pa: f64) -> (f64, f64) {
     let f_a = pg_pa * d.area_piston_m2;
@@ -24,7 +24,8 @@ pub fn x_release(d: &Derived, pg_pa: f64) -> (f64, f64) {
     if x2 >= d.x_max_m { (d.x_max_m, 0.0) } else { (x2, d.area_piston_m2 / (d.k_p + d.k_fb)) }
 }
 
-/// The play operator: x ← clamp(x, x_rel(pg), x_rel(pg − H)).
+/// The play operator: x ← clamp(x, x_rel(pg), x_rel(pg − H))
+/// (docs/model.md §5.3).
 #[inline]
 pub fn play(d: &Derived, x: f64, pg_pa: f64) -> f64 {
     let (lo, _) = x_release(d, pg_pa);
@@ -33,7 +34,7 @@ pub fn play(d: &Derived, x: f64, pg_pa: f64) -> f64 {
 }
 
 /// S = −dx/dp on the branch that the piston is being pushed along
-/// (MODEL.md "Chamber"): the release branch when air leaves (`m_dot2` < 0)
+/// (docs/model.md §6.3): the release branch when air leaves (`m_dot2` < 0)
 /// and x sits on it, the supply branch when air enters and x sits on it,
 /// zero inside the band or at a stop.
 #[inline]
@@ -52,13 +53,13 @@ pub fn compliance(d: &Derived, x: f64, pg_pa: f64, m_dot2: f64) -> f64 {
     }
 }
 
-/// Clamp force F_fb = K_fb·max(x − x_ct, 0) (N).
+/// Clamp force F_fb = K_fb·max(x − x_ct, 0) (N; docs/model.md §5.4).
 #[inline]
 pub fn clamp_force_n(d: &Derived, x: f64) -> f64 {
     d.k_fb * (x - d.x_ct_m).max(0.0)
 }
 
-/// The piston phase of MODEL.md, with its CAN code.
+/// The piston phase (docs/model.md §5.5), with its CAN code.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[repr(u8)]
 pub enum Phase {
@@ -71,6 +72,7 @@ pub enum Phase {
 }
 
 impl Phase {
+    /// The phase of stroke `x` (m), docs/model.md §5.5.
     pub fn of_stroke(d: &Derived, x: f64) -> Phase {
         if x < PHASE_TOL_M {
             Phase::Released
@@ -83,6 +85,7 @@ impl Phase {
         }
     }
 
+    /// The phase's name, as in docs/model.md §5.5.
     pub fn name(self) -> &'static str {
         match self {
             Phase::Released => "Released",
@@ -93,6 +96,7 @@ impl Phase {
         }
     }
 
+    /// The phase's CAN code (docs/model.md §5.5).
     pub fn code(self) -> u8 {
         self as u8
     }

@@ -1,6 +1,7 @@
-//! EPB pressure profiles: the six MODEL.md scenarios and `t_s,p_epb_kpa`
-//! CSV files, with the time base of MODEL.md: row k is the state at
-//! t_k = k·1 ms before the step to t_k+1, with the input that holds at t_k.
+//! EPB pressure profiles: the six reference scenarios (docs/model.md §9) and
+//! `t_s,p_epb_kpa` CSV files (§9.4), with the time base of docs/model.md §7.1:
+//! row k is the state at t_k = k·1 ms before the step to t_k+1, with the
+//! input that holds at t_k.
 
 use std::path::Path;
 
@@ -14,7 +15,7 @@ pub struct Profile {
     pub end_s: f64,
 }
 
-/// A MODEL.md reference scenario.
+/// A reference scenario (docs/model.md §9.1).
 pub struct Scenario {
     pub name: &'static str,
     pub breakpoints: &'static [(f64, f64)],
@@ -23,7 +24,7 @@ pub struct Scenario {
     pub change: Option<(&'static str, f64)>,
 }
 
-/// MODEL.md "Time base and scenarios".
+/// The six reference scenarios (docs/model.md §9.1).
 pub const SCENARIOS: &[Scenario] = &[
     Scenario { name: "full-release", breakpoints: &[(0.0, 850.0), (0.5, 50.0)], end_s: 5.0, change: None },
     Scenario {
@@ -70,7 +71,8 @@ pub enum ProfileError {
 }
 
 impl ProfileError {
-    /// Missing or unreadable file (exit 66) rather than bad data (exit 65).
+    /// Missing or unreadable file (exit 66) rather than bad data (exit 65);
+    /// profile files: docs/model.md §9.4.
     pub fn is_unreadable(&self) -> bool {
         matches!(self, ProfileError::Unreadable { .. })
     }
@@ -81,6 +83,7 @@ fn scenario_names() -> String {
 }
 
 impl Scenario {
+    /// The scenario of docs/model.md §9.1 with this name.
     pub fn by_name(name: &str) -> Result<&'static Scenario, ProfileError> {
         SCENARIOS
             .iter()
@@ -88,15 +91,17 @@ impl Scenario {
             .ok_or_else(|| ProfileError::UnknownScenario(name.to_string()))
     }
 
+    /// The scenario's EPB pressure breakpoints (docs/model.md §9.1).
     pub fn profile(&self) -> Profile {
         Profile { breakpoints: self.breakpoints.to_vec(), end_s: self.end_s }
     }
 
-    /// The scenario's parameters: `base` with the scenario's change applied.
+    /// The scenario's parameters: `base` with the scenario's change applied
+    /// (docs/model.md §9.1).
     pub fn params(&self, base: &ModelParams) -> ModelParams {
         let mut p = base.clone();
         if let Some((key, value)) = self.change {
-            // The key is one of MODEL.md's: a scenario table entry.
+            // The key is one of the KEYS (docs/model.md §2.1): a scenario table entry.
             let _ = p.set(key, value);
         }
         p
@@ -104,14 +109,16 @@ impl Scenario {
 }
 
 /// The tick index from which a breakpoint at `t_s` applies: the first k
-/// with k·1 ms ≥ t (to within a nanosecond, so 0.5 s is row 500).
+/// with k·1 ms ≥ t (to within a nanosecond, so 0.5 s is row 500;
+/// docs/model.md §7.1).
 pub fn first_tick_at(t_s: f64) -> u64 {
     ((t_s / TICK_S) - 1e-6).ceil().max(0.0) as u64
 }
 
 impl Profile {
     /// Reads a `t_s,p_epb_kpa` CSV: an optional header, then rows with
-    /// strictly increasing, non-negative times; `#` starts a comment.
+    /// strictly increasing, non-negative times; `#` starts a comment
+    /// (docs/model.md §9.4).
     pub fn from_csv_file(path: &Path) -> Result<Profile, ProfileError> {
         let file = path.display().to_string();
         let text = std::fs::read_to_string(path)
@@ -119,6 +126,7 @@ impl Profile {
         Profile::from_csv_str(&text, &file)
     }
 
+    /// As [`Profile::from_csv_file`] for text read from `file` (docs/model.md §9.4).
     pub fn from_csv_str(text: &str, file: &str) -> Result<Profile, ProfileError> {
         let bad = |line: usize, what: String| ProfileError::Malformed { file: file.to_string(), line, what };
         let mut breakpoints: Vec<(f64, f64)> = Vec::new();
@@ -159,12 +167,13 @@ impl Profile {
         Ok(Profile { breakpoints, end_s })
     }
 
-    /// Number of rows: t = 0 to the end inclusive.
+    /// Number of rows: t = 0 to the end inclusive (docs/model.md §7.1).
     pub fn rows(&self) -> u64 {
         first_tick_at(self.end_s) + 1
     }
 
-    /// An iterator over the input at every row, k = 0, 1, …
+    /// An iterator over the input at every row, k = 0, 1, … (zero-order
+    /// hold, docs/model.md §7.1)
     pub fn samples(&self) -> impl Iterator<Item = f64> + '_ {
         let mut next = 0;
         let mut value = self.breakpoints.first().map_or(0.0, |b| b.1);
@@ -187,7 +196,7 @@ pub struct Row {
 }
 
 /// Runs the model on a profile from the initial state of its first sample:
-/// one row per tick, the state before each step (MODEL.md "Time base").
+/// one row per tick, the state before each step (docs/model.md §7.1).
 pub fn simulate(model: &Model, profile: &Profile) -> Vec<Row> {
     let mut rows = Vec::with_capacity(profile.rows() as usize);
     let mut state = None;

@@ -215,7 +215,7 @@ impl Engine {
                 let lost = c.last_valid_tick.is_none_or(|t| tick - t > plan.lost_after_ticks);
                 if lost || c.state.is_none() {
                     // First input, or back after InputLost: start again at rest
-                    // at this pressure (MODEL.md "Initial state").
+                    // at this pressure (docs/model.md §7.1).
                     if c.last_valid_tick.is_none() {
                         c.anchor = tick;
                     }

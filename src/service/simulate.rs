@@ -1,5 +1,6 @@
-//! `simulate`: the model alone on an EPB pressure profile (a MODEL.md
-//! scenario or a `t_s,p_epb_kpa` CSV), written as a trace CSV and a plot.
+//! `simulate`: the model alone on an EPB pressure profile (a reference
+//! scenario of docs/model.md §9 or a `t_s,p_epb_kpa` CSV), written as a trace
+//! CSV and a plot.
 
 use std::path::PathBuf;
 

@@ -1,6 +1,6 @@
-//! An independent, high-accuracy integration of MODEL.md for the tests.
+//! An independent, high-accuracy integration of docs/model.md for the tests.
 //!
-//! Written again from MODEL.md's text, not from src/model, so that a wrong
+//! Written again from the model's text (now docs/model.md), not from src/model, so that a wrong
 //! equation in the estimator is not repeated here: classical RK4 with
 //! micro-steps small enough (≤ 2 µs, and ≤ 0.2/λ for the stiffest linear
 //! mode) that its own error is far below the tolerances it checks
@@ -172,7 +172,7 @@ impl Oracle {
             .collect()
     }
 
-    /// Chamber and pipe "mass" bookkeeping of MODEL.md: pipe V/(γRT)·dp; the
+    /// Chamber and pipe "mass" bookkeeping of docs/model.md §4 and §6.2: pipe V/(γRT)·dp; the
     /// chamber V_c/(γRT)·dp_c + p_c·A_p/(RT)·(−dV_c/A_p… ) as eq. 3.15.
     pub fn pipe_capacitance(&self) -> f64 {
         self.v_pipe / (self.g * self.rt)
