@@ -5,6 +5,7 @@
 //! - [`model`]: the physics of MODEL.md, pure, no I/O; one tick = 1 ms.
 //! - [`can`]: the DBC codec, candump logs, SocketCAN.
 //! - [`rt`]: the realtime loop, clocks and latency statistics.
+//! - [`plot`]: SVG figures (stacked panels on one time axis); a leaf.
 //! - [`service`]: wires configuration, CAN and the loop into `run`,
 //!   `replay`, `simulate`, `latency` and `calibrate`.
 
@@ -13,5 +14,6 @@ pub mod can;
 pub mod config;
 pub mod error;
 pub mod model;
+pub mod plot;
 pub mod rt;
 pub mod service;

@@ -280,11 +280,27 @@ fn the_plot_draws_measured_against_estimated_before_and_after() {
     let path = dir.path().join("calibrate.svg");
     calibrate::write_plot(&path, &[a, b], &ModelParams::default(), &truck).unwrap();
     let svg = std::fs::read_to_string(&path).unwrap();
-    for text in ["<svg", "release-reapply", "two-step", "measured", "before (RMS", "after (RMS 2.0 kPa)"] {
+    for text in [
+        "<svg",
+        "release-reapply: RMS error",
+        "two-step: RMS error",
+        "chamber pressure (kPa gauge)",
+        "time (s)",
+        "measured",
+        "model, before (RMS",
+        "model, after (RMS 2.0 kPa)",
+        "threshold 560 kPa (fitted)",
+        "contact 430 kPa (fitted)",
+    ] {
         assert!(svg.contains(text), "the plot lacks `{text}`");
     }
-    let e = calibrate::write_plot(&dir.path().join("no/such/dir.svg"), &[], &truck, &truck).unwrap_err();
-    assert!(e.contains("no/such/dir.svg"), "{e}");
+    // A missing folder is made; one that cannot be (a file in the way) is
+    // an error that names the plot.
+    let nested = dir.path().join("no/such/dir.svg");
+    calibrate::write_plot(&nested, &[], &truck, &truck).unwrap();
+    assert!(nested.is_file());
+    let e = calibrate::write_plot(&nested.join("x.svg"), &[], &truck, &truck).unwrap_err();
+    assert!(e.contains("no/such/dir.svg/x.svg") && !e.contains('\n'), "{e}");
 }
 
 /// Training manoeuvres of random levels and timing: a release to a low

@@ -1,20 +1,18 @@
 //! `calibrate --plot`: measured against estimated chamber pressure before
-//! and after the fit, one panel per log, drawn with the service's plotter.
+//! and after the fit, one panel per log, drawn by [`crate::plot`].
 
 use std::path::Path;
 
 use super::Manoeuvre;
 use super::residuals::{Stats, predict_all};
 use crate::model::{Model, ModelParams, TICK_S};
-use crate::service::plot::{self, Panel, Series, write_svg};
+use crate::plot::{Figure, Guide, Panel, Pen, Series, palette, write_svg};
 
-/// The colour of the estimate before the fit (the fitted one is
-/// [`plot::CHAMBER`], the measurement [`plot::MEASURED`]).
-const BEFORE: plotters::style::RGBColor = plot::PIPE;
-
-/// Writes one SVG panel per manoeuvre: the EPB input, the measurement, the
-/// estimate with `before` and with `after`, and `after`'s threshold and
-/// contact pressures as guides.
+/// Writes one panel per manoeuvre, titled with its log's name: the EPB
+/// input, the measurement (a wide light line under the others), the
+/// estimate with `before` and with `after` (their RMS errors in the
+/// legend), and `after`'s threshold and contact pressures as labelled
+/// reference lines.
 pub fn write_plot(
     path: &Path,
     data: &[Manoeuvre],
@@ -29,6 +27,7 @@ pub fn write_plot(
     };
     let (m_before, m_after) = (model(before, "starting")?, model(after, "fitted")?);
     let t = |k: usize| k as f64 * tick_s;
+    let line = |name: String, pen: Pen, points: Vec<(f64, f64)>| Series { name, pen, points, steps: false };
     let mut panels = Vec::with_capacity(data.len());
     for m in data {
         let measured: Vec<(f64, f64)> =
@@ -40,37 +39,51 @@ pub fn write_plot(
         };
         let (before_pts, before_stats) = estimate(&m_before);
         let (after_pts, after_stats) = estimate(&m_after);
-        // A log named by its path is labelled by its file name.
+        // A log named by its path is titled by its file name.
         let name =
             Path::new(&m.name).file_name().map_or(m.name.clone(), |f| f.to_string_lossy().into_owned());
         panels.push(Panel {
-            y_label: format!("{name} (kPa)"),
+            title: format!("{name}: RMS error {:.1} → {:.1} kPa", before_stats.rms_kpa, after_stats.rms_kpa),
+            y_label: "chamber pressure (kPa gauge)".into(),
             series: vec![
-                Series {
-                    name: "EPB".into(),
-                    color: plot::EPB,
-                    points: m.epb_kpa.iter().enumerate().map(|(k, &v)| (t(k), v)).collect(),
-                    dashed: true,
-                },
-                Series { name: "measured".into(), color: plot::MEASURED, points: measured, dashed: false },
-                Series {
-                    name: format!("before (RMS {:.1} kPa)", before_stats.rms_kpa),
-                    color: BEFORE,
-                    points: before_pts,
-                    dashed: true,
-                },
-                Series {
-                    name: format!("after (RMS {:.1} kPa)", after_stats.rms_kpa),
-                    color: plot::CHAMBER,
-                    points: after_pts,
-                    dashed: false,
-                },
+                line(
+                    "EPB module (input)".into(),
+                    Pen::dashed(palette::INPUT, 1, 6, 3),
+                    m.epb_kpa.iter().enumerate().map(|(k, &v)| (t(k), v)).collect(),
+                ),
+                line("measured".into(), Pen::solid(palette::MEASURED, 6), measured),
+                line(
+                    format!("model, before (RMS {:.1} kPa)", before_stats.rms_kpa),
+                    Pen::dashed(palette::PIPE, 2, 7, 4),
+                    before_pts,
+                ),
+                line(
+                    format!("model, after (RMS {:.1} kPa)", after_stats.rms_kpa),
+                    Pen::solid(palette::CHAMBER, 2),
+                    after_pts,
+                ),
             ],
             guides: vec![
-                (after.threshold_kpa, format!("threshold {:.0} kPa", after.threshold_kpa)),
-                (after.contact_kpa, format!("contact {:.0} kPa", after.contact_kpa)),
+                Guide {
+                    y: after.threshold_kpa,
+                    name: format!("threshold {:.0} kPa (fitted)", after.threshold_kpa),
+                    pen: Pen::dashed(palette::THRESHOLD, 2, 9, 5),
+                },
+                Guide {
+                    y: after.contact_kpa,
+                    name: format!("contact {:.0} kPa (fitted)", after.contact_kpa),
+                    pen: Pen::dashed(palette::CONTACT, 2, 3, 3),
+                },
             ],
+            height: 360,
+            ..Panel::default()
         });
     }
-    write_svg(path, "calibrate: measured and estimated chamber pressure", "t (s)", &panels)
+    let figure = Figure {
+        title: "epb-estimator calibrate: chamber pressure, measured and modelled before and after the fit"
+            .into(),
+        x_label: "time (s)".into(),
+        panels,
+    };
+    write_svg(path, &figure).map_err(|e| e.to_string())
 }

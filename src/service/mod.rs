@@ -6,7 +6,6 @@ pub mod engine;
 pub mod fault;
 pub mod latency;
 pub mod notify;
-pub mod plot;
 pub mod replay;
 pub mod run;
 pub mod simulate;

@@ -19,9 +19,9 @@ use crate::can::log::{LineCounts, LogFrame, LogInput, LogReader, MAX_INTERFACES,
 use crate::can::plan::Plan;
 use crate::config::Config;
 use crate::error::CliError;
-use crate::service::engine::{Engine, LoopHealth, Offered, OutFrame};
-use crate::service::plot::Decimator;
-use crate::service::simulate::PlotTraces;
+use crate::plot::Decimator;
+use crate::service::engine::{Engine, LoopHealth, Offered, OutFrame, Status};
+use crate::service::simulate::{PlotTraces, STATUS_LEVELS, phase_level};
 use crate::service::trace;
 
 /// The bundled demo log: EPB_Status every 10 ms among unrelated traffic,
@@ -429,7 +429,7 @@ struct TraceObserver {
     csv: Option<Box<dyn Write>>,
     names: Vec<String>,
     t0: Option<u64>,
-    plot: Option<[Decimator; 4]>,
+    plot: Option<PlotDecimators>,
     error: Option<std::io::Error>,
 }
 
@@ -439,6 +439,11 @@ impl Observer for TraceObserver {
         let t_s = (t_us - t0) as f64 * 1e-6;
         for (ch, name) in self.names.iter().enumerate() {
             let view = engine.view(ch);
+            if let Some(d) = self.plot.as_mut()
+                && ch == 0
+            {
+                d.push(t_s, view.p_epb_kpa, view.estimate.as_ref(), view.status);
+            }
             let Some(e) = view.estimate else { continue };
             if let Some(out) = self.csv.as_mut()
                 && self.error.is_none()
@@ -446,16 +451,65 @@ impl Observer for TraceObserver {
             {
                 self.error = Some(err);
             }
-            if let Some([epb, pipe, chamber, stroke]) = self.plot.as_mut()
-                && ch == 0
-            {
-                epb.push(t_s, view.p_epb_kpa);
-                pipe.push(t_s, e.p_pipe_kpa);
-                chamber.push(t_s, e.p_chamber_kpa);
-                stroke.push(t_s, e.stroke_mm);
-            }
         }
     }
+}
+
+/// The plotted traces of the first channel, decimated as they come: the
+/// estimate's where there is one, the phase (NotAvailable without an
+/// estimate) and the status at every tick.
+struct PlotDecimators {
+    epb: Decimator,
+    pipe: Decimator,
+    chamber: Decimator,
+    stroke: Decimator,
+    clamp_force: Decimator,
+    phase: Decimator,
+    status: Decimator,
+}
+
+impl PlotDecimators {
+    fn new() -> PlotDecimators {
+        let d = || Decimator::new(PLOT_BUCKETS);
+        PlotDecimators {
+            epb: d(),
+            pipe: d(),
+            chamber: d(),
+            stroke: d(),
+            clamp_force: d(),
+            phase: d(),
+            status: d(),
+        }
+    }
+
+    fn push(&mut self, t_s: f64, p_epb_kpa: f64, e: Option<&crate::model::Estimate>, status: Status) {
+        if let Some(e) = e {
+            self.epb.push(t_s, p_epb_kpa);
+            self.pipe.push(t_s, e.p_pipe_kpa);
+            self.chamber.push(t_s, e.p_chamber_kpa);
+            self.stroke.push(t_s, e.stroke_mm);
+            self.clamp_force.push(t_s, e.clamp_force_n);
+        }
+        self.phase.push(t_s, phase_level(e.map_or(crate::model::Phase::NotAvailable, |e| e.phase)));
+        self.status.push(t_s, status_level(status));
+    }
+
+    fn traces(&self) -> PlotTraces {
+        PlotTraces {
+            epb: self.epb.points(),
+            pipe: self.pipe.points(),
+            chamber: self.chamber.points(),
+            stroke: self.stroke.points(),
+            clamp_force: self.clamp_force.points(),
+            phase: self.phase.points(),
+            status: Some(self.status.points()),
+        }
+    }
+}
+
+/// The level of `status` in the status panel ([`STATUS_LEVELS`]).
+fn status_level(status: Status) -> f64 {
+    STATUS_LEVELS.iter().position(|&s| s == status).unwrap_or(0) as f64
 }
 
 /// Opens a log file to stream, or the bundled demo log when `None`.
@@ -493,7 +547,7 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
         }
         None => None,
     };
-    let plot = args.plot.as_ref().map(|_| std::array::from_fn(|_| Decimator::new(PLOT_BUCKETS)));
+    let plot = args.plot.as_ref().map(|_| PlotDecimators::new());
     let mut observer = TraceObserver { csv, names, t0: None, plot, error: None };
     let mut output: Option<Box<dyn Write>> = match &args.output {
         Some(p) => Some(trace::create(p).map_err(io_err(p))?),
@@ -534,14 +588,9 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
         let p = args.csv.as_deref().unwrap_or(Path::new("-"));
         w.flush().map_err(io_err(p))?;
     }
-    if let (Some(p), Some([epb, pipe, chamber, stroke])) = (&args.plot, &observer.plot) {
-        let traces = PlotTraces {
-            epb: epb.points(),
-            pipe: pipe.points(),
-            chamber: chamber.points(),
-            stroke: stroke.points(),
-        };
-        super::simulate::write_plot_traces(p, &format!("replay of {name}"), &params0, traces)?;
+    if let (Some(p), Some(d)) = (&args.plot, &observer.plot) {
+        let title = format!("replay: {name} (channel {})", observer.names[0]);
+        super::simulate::write_plot_traces(p, &title, &params0, d.traces())?;
     }
     if let Some(r) = residuals {
         print!("{}", r.report(&name)?);

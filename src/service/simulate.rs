@@ -5,9 +5,12 @@ use std::path::PathBuf;
 
 use crate::config::Config;
 use crate::error::CliError;
+use crate::model::Phase;
 use crate::model::profile::{Profile, Row, Scenario, simulate};
 use crate::model::{Model, ModelParams};
-use crate::service::{plot, trace};
+use crate::plot;
+use crate::service::engine::Status;
+use crate::service::trace;
 
 /// What `simulate` was asked to do.
 pub struct SimulateArgs {
@@ -26,11 +29,17 @@ pub fn run(args: &SimulateArgs) -> Result<(), CliError> {
     let (profile, mut params, title) = match (&args.scenario, &args.profile) {
         (Some(name), None) => {
             let sc = Scenario::by_name(name)?;
-            (sc.profile(), sc.params(&channel.model), format!("scenario {name}"))
+            (
+                sc.profile(),
+                sc.params(&channel.model),
+                format!("simulate: scenario {name} (channel {})", channel.section.name),
+            )
         }
-        (None, Some(path)) => {
-            (Profile::from_csv_file(path)?, channel.model.clone(), format!("profile {}", path.display()))
-        }
+        (None, Some(path)) => (
+            Profile::from_csv_file(path)?,
+            channel.model.clone(),
+            format!("simulate: profile {} (channel {})", path.display(), channel.section.name),
+        ),
         _ => return Err(CliError::usage("simulate: give exactly one of --scenario NAME or --profile F.csv")),
     };
     for assignment in &args.set {
@@ -63,8 +72,7 @@ fn write_csv(path: &std::path::Path, channel: &str, rows: &[Row]) -> Result<(), 
 
 use std::io::Write;
 
-/// EPB, pipe and chamber pressure above, stroke below, with the threshold
-/// and contact pressures as guides.
+/// The trace figure of `simulate` and `replay` (see [`trace_figure`]).
 pub fn write_plot(
     path: &std::path::Path,
     title: &str,
@@ -77,17 +85,41 @@ pub fn write_plot(
         pipe: trace(&|r| r.estimate.p_pipe_kpa),
         chamber: trace(&|r| r.estimate.p_chamber_kpa),
         stroke: trace(&|r| r.estimate.stroke_mm),
+        clamp_force: trace(&|r| r.estimate.clamp_force_n),
+        phase: trace(&|r| phase_level(r.estimate.phase)),
+        status: None,
     };
     write_plot_traces(path, title, params, traces)
 }
 
-/// The traces of [`write_plot`], as `(t_s, value)` points.
+/// The traces of [`write_plot`], as `(t_s, value)` points; the phase as
+/// [`phase_level`], the status (`replay` only) as a level of
+/// [`STATUS_LEVELS`].
 pub struct PlotTraces {
     pub epb: Vec<(f64, f64)>,
     pub pipe: Vec<(f64, f64)>,
     pub chamber: Vec<(f64, f64)>,
     pub stroke: Vec<(f64, f64)>,
+    pub clamp_force: Vec<(f64, f64)>,
+    pub phase: Vec<(f64, f64)>,
+    pub status: Option<Vec<(f64, f64)>>,
 }
+
+/// The piston phases from the bottom of the phase panel up, in the order
+/// the stroke grows; NotAvailable (no estimate, `replay` only) on top.
+pub const PHASE_LEVELS: [Phase; 5] =
+    [Phase::Released, Phase::FreeStroke, Phase::Clamping, Phase::FullStroke, Phase::NotAvailable];
+
+/// The level of `phase` in the phase panel.
+pub fn phase_level(phase: Phase) -> f64 {
+    PHASE_LEVELS.iter().position(|&p| p == phase).unwrap_or(PHASE_LEVELS.len() - 1) as f64
+}
+
+/// The estimator statuses from the bottom of the status panel up, in
+/// SPEC.md's order of precedence (`replay` never overruns: its lane stays
+/// empty there).
+pub const STATUS_LEVELS: [Status; 5] =
+    [Status::Valid, Status::InputStale, Status::Overrun, Status::InputInvalid, Status::InputLost];
 
 /// [`write_plot`] of traces kept some other way (`replay` decimates them
 /// as it goes).
@@ -97,26 +129,90 @@ pub fn write_plot_traces(
     params: &ModelParams,
     traces: PlotTraces,
 ) -> Result<(), CliError> {
-    let series =
-        |name: &str, color, points| plot::Series { name: name.to_string(), color, points, dashed: false };
-    let panels = [
-        plot::Panel {
+    plot::write_svg(path, &trace_figure(title, params, traces)).map_err(|e| CliError::io(e.to_string()))
+}
+
+/// Pressures (EPB input, pipe, chamber; threshold and contact pressures),
+/// piston stroke (free stroke), clamp force, piston phase and, for
+/// `replay`, the estimator status, on one time axis.
+pub fn trace_figure(title: &str, params: &ModelParams, traces: PlotTraces) -> plot::Figure {
+    use plot::{Guide, Panel, Pen, Series, palette};
+    let line = |name: &str, pen: Pen, points: Vec<(f64, f64)>| Series {
+        name: name.into(),
+        pen,
+        points,
+        steps: false,
+    };
+    let held = |name: &str, pen: Pen, points: Vec<(f64, f64)>| Series {
+        name: name.into(),
+        pen,
+        points,
+        steps: true,
+    };
+    let threshold = Pen::dashed(palette::THRESHOLD, 2, 9, 5);
+    let contact = Pen::dashed(palette::CONTACT, 2, 3, 3);
+    let any_unavailable = traces.phase.iter().any(|p| p.1 == phase_level(Phase::NotAvailable));
+    // NotAvailable gets a level only where it happens.
+    let phases = PHASE_LEVELS.iter().filter(|&&p| p != Phase::NotAvailable || any_unavailable);
+    let mut panels = vec![
+        Panel {
+            title: "Pressure".into(),
             y_label: "pressure (kPa gauge)".into(),
             series: vec![
-                series("EPB (input)", plot::EPB, traces.epb),
-                series("pipe", plot::PIPE, traces.pipe),
-                series("chamber", plot::CHAMBER, traces.chamber),
+                line("EPB module (input)", Pen::solid(palette::INPUT, 2), traces.epb),
+                line("pipe (estimate)", Pen::solid(palette::PIPE, 2), traces.pipe),
+                line("chamber (estimate)", Pen::solid(palette::CHAMBER, 2), traces.chamber),
             ],
             guides: vec![
-                (params.threshold_kpa, format!("threshold {} kPa", params.threshold_kpa)),
-                (params.contact_kpa, format!("contact {} kPa", params.contact_kpa)),
+                Guide {
+                    y: params.threshold_kpa,
+                    name: format!("threshold {} kPa (piston moves)", params.threshold_kpa),
+                    pen: threshold,
+                },
+                Guide {
+                    y: params.contact_kpa,
+                    name: format!("contact {} kPa (pads touch)", params.contact_kpa),
+                    pen: contact,
+                },
             ],
+            height: 400,
+            ..Panel::default()
         },
-        plot::Panel {
+        Panel {
+            title: "Piston stroke".into(),
             y_label: "stroke (mm)".into(),
-            series: vec![series("piston stroke", plot::STROKE, traces.stroke)],
-            guides: vec![(params.free_stroke_mm, format!("free stroke {} mm", params.free_stroke_mm))],
+            series: vec![line("piston stroke", Pen::solid(palette::STROKE, 2), traces.stroke)],
+            guides: vec![Guide {
+                y: params.free_stroke_mm,
+                name: format!("free stroke {} mm (pads touch)", params.free_stroke_mm),
+                pen: contact,
+            }],
+            height: 190,
+            ..Panel::default()
+        },
+        Panel {
+            title: "Clamp force".into(),
+            y_label: "force (N)".into(),
+            series: vec![line("clamp force", Pen::solid(palette::FORCE, 2), traces.clamp_force)],
+            height: 190,
+            ..Panel::default()
+        },
+        Panel {
+            title: "Piston phase".into(),
+            levels: phases.clone().map(|p| p.name().to_string()).collect(),
+            series: vec![held("piston phase", Pen::solid(palette::PHASE, 2), traces.phase)],
+            height: 60 + 26 * phases.count() as u32,
+            ..Panel::default()
         },
     ];
-    plot::write_svg(path, &format!("epb-estimator: {title}"), "time (s)", &panels).map_err(CliError::io)
+    if let Some(status) = traces.status {
+        panels.push(Panel {
+            title: "Estimator status (EPBE_Status)".into(),
+            levels: STATUS_LEVELS.iter().map(|s| format!("{s:?}")).collect(),
+            series: vec![held("status", Pen::solid(palette::STATUS, 2), status)],
+            height: 60 + 26 * STATUS_LEVELS.len() as u32,
+            ..Panel::default()
+        });
+    }
+    plot::Figure { title: format!("epb-estimator {title}"), x_label: "time (s)".into(), panels }
 }
