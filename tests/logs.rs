@@ -579,7 +579,7 @@ fn output_is_written_under_the_channels_interface() {
         names.push(device.to_string());
         Ok(())
     };
-    let interfaces = Interfaces { channel: "out7".into(), logged: vec!["can0".into()] };
+    let interfaces = Interfaces { buses: vec!["out7".into()], logged: vec![vec!["can0".into()]], inputs: 1 };
     let s = replay_log(bundled_plan(), &interfaces, &mut reader, &mut sink, &mut (), &mut |_| {})
         .expect("replay");
     assert_eq!(s.input_frames, 1);

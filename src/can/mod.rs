@@ -3,4 +3,5 @@
 pub mod codec;
 pub mod log;
 pub mod plan;
+pub mod socket;
 pub mod synth;

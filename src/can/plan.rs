@@ -271,7 +271,10 @@ pub const MAX_BUSES: usize = 64;
 
 /// The buses of the configuration: inputs first, in channel order, then
 /// the outputs; with each channel's input bus and output bus set.
-fn resolve_buses(cfg: &Config) -> Result<(Vec<String>, Vec<(usize, u64)>), ConfigError> {
+/// Per channel: its input bus, and its output buses as a bit set.
+type ChannelBuses = Vec<(usize, u64)>;
+
+fn resolve_buses(cfg: &Config) -> Result<(Vec<String>, ChannelBuses), ConfigError> {
     let mut buses: Vec<String> = Vec::new();
     let index = |name: &str, buses: &mut Vec<String>| -> Result<usize, ConfigError> {
         if let Some(i) = buses.iter().position(|b| b == name) {
@@ -702,6 +705,39 @@ impl Plan {
         let _ = writeln!(o, "loop period:   {} us", self.period_us);
         for w in &self.warnings {
             let _ = writeln!(o, "warning:       {w}");
+        }
+        for (b, bus) in self.buses.iter().enumerate() {
+            let _ = writeln!(o, "\nbus {bus}");
+            let mut reads = false;
+            for c in self.channels.iter().filter(|c| c.input_bus == b) {
+                let (id, mask) = c.route.filter();
+                let _ = writeln!(
+                    o,
+                    "  reads   {} for channel {}: kernel filter 0x{id:08X}/0x{mask:08X}{}",
+                    c.input_message,
+                    c.name,
+                    if c.route.extended { " (29-bit)" } else { " (11-bit)" }
+                );
+                reads = true;
+            }
+            if !reads {
+                let _ = writeln!(o, "  reads   nothing (output only: its receive socket is not opened)");
+            }
+            for c in &self.channels {
+                for m in [
+                    Some(&c.pressure.0),
+                    Some(&c.mechanics.0),
+                    c.health.as_ref().map(|h| &h.0),
+                    c.link_health.as_ref().map(|h| &h.0),
+                ]
+                .into_iter()
+                .flatten()
+                {
+                    if m.buses & (1 << b) != 0 {
+                        let _ = writeln!(o, "  sends   {} 0x{:08X} for channel {}", m.name, m.id, c.name);
+                    }
+                }
+            }
         }
         let sig = |s: &SignalPlan| {
             format!(

@@ -199,12 +199,13 @@ fn spinner() -> Option<indicatif::ProgressBar> {
 }
 
 pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
-    let config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
+    let mut config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
+    config.override_interface(args.log.interface.as_deref()).map_err(super::config_error)?;
     let plan = super::compile_plan(&config)?;
     if args.logs.is_empty() {
         return Err(CliError::usage("calibrate: give at least one LOG"));
     }
-    let interfaces = Interfaces::resolve(&config, &args.log)?;
+    let interfaces = Interfaces::resolve(&plan, &args.log)?;
     let measured = Measured::lookup(&plan, &args.measured)?;
     let data = load_manoeuvres(&plan, &measured, &args.logs, &interfaces, args.log.lenient)?;
     let keys = match &args.fit {

@@ -83,6 +83,8 @@ pub struct OutFrame {
     pub tick: u64,
     /// Its message's period, in ticks.
     pub period_ticks: u32,
+    /// The buses it goes out on, a bit set over [`Plan::buses`].
+    pub buses: u64,
 }
 
 impl OutFrame {
@@ -438,6 +440,7 @@ fn frame(msg: &OutputMessage) -> OutFrame {
         data: msg.template,
         tick: 0,
         period_ticks: msg.period_ticks,
+        buses: msg.buses,
     }
 }
 

@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 
 use crate::can::log::{LineCounts, LogFrame, LogInput, LogReader, MAX_INTERFACES, open_log, write_frame};
 use crate::can::plan::Plan;
-use crate::config::Config;
+use crate::config::{Config, valid_interface_name};
 use crate::error::CliError;
 use crate::plot::Decimator;
 use crate::service::engine::{Engine, LoopHealth, Offered, OutFrame, Status};
@@ -70,71 +70,86 @@ pub fn parse_map(value: &str) -> Result<(String, String), String> {
     }
 }
 
-/// A name that a candump line can carry: not empty, no blanks or controls.
-fn valid_interface_name(name: &str) -> bool {
-    !name.is_empty() && !name.chars().any(|c| c.is_whitespace() || c.is_control())
-}
-
-/// Which of a log's interfaces are the channel's.
+/// Which of a log's interfaces are which of the plan's buses.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Interfaces {
-    /// The channel's interface: `[can] interface`, or `--interface`. Output
-    /// frames are written under this name, as `run` would send them.
-    pub channel: String,
-    /// The names in the log whose frames are read as the channel's: the
-    /// channel's own name, or what `--map` gives for it (then only those,
-    /// as with canplayer: a mapped log's own `can0` is not read as can0
+    /// The plan's buses ([`Plan::buses`]): output frames are written under
+    /// these names, as `run` would send them.
+    pub buses: Vec<String>,
+    /// Per bus, the names in the log whose frames are read as that bus:
+    /// its own name, or what `--map` gives for it (then only those, as
+    /// with canplayer: a mapped log's own `can0` is not read as can0
     /// unless `--map can0=can0` says so too).
-    pub logged: Vec<String>,
+    pub logged: Vec<Vec<String>>,
+    /// The buses some channel takes its input from, a bit set.
+    pub inputs: u64,
 }
 
 impl Interfaces {
-    /// The log's `name` read as itself.
+    /// One bus, `name`, read as itself (a plan whose channels all use it).
     pub fn same(name: &str) -> Interfaces {
-        Interfaces { channel: name.to_string(), logged: vec![name.to_string()] }
+        Interfaces { buses: vec![name.to_string()], logged: vec![vec![name.to_string()]], inputs: 1 }
     }
 
-    /// From the configuration and the command line.
-    pub fn resolve(config: &Config, opts: &LogOptions) -> Result<Interfaces, CliError> {
-        let channel = match &opts.interface {
-            Some(name) if !valid_interface_name(name) => {
-                return Err(CliError::usage(format!(
-                    "--interface `{name}`: an interface name has no blanks or control characters"
-                )));
-            }
-            Some(name) => name.clone(),
-            None if !valid_interface_name(&config.can.interface) => {
-                return Err(CliError::config(format!(
-                    "{}: [can] interface `{}`: an interface name has no blanks or control characters",
-                    config.origin, config.can.interface
-                )));
-            }
-            None => config.can.interface.clone(),
-        };
-        let mut logged = Vec::new();
+    /// From the plan (compiled after `--interface` was applied to the
+    /// configuration) and `--map`.
+    pub fn resolve(plan: &Plan, opts: &LogOptions) -> Result<Interfaces, CliError> {
+        let buses = plan.buses.clone();
+        let inputs = plan.channels.iter().fold(0u64, |m, c| m | 1 << c.input_bus);
+        let input_names: Vec<&str> = buses
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| inputs & (1 << i) != 0)
+            .map(|(_, n)| n.as_str())
+            .collect();
+        let mut logged = vec![Vec::new(); buses.len()];
         for (conf, log) in &opts.map {
-            if *conf != channel {
-                return Err(CliError::usage(format!(
-                    "--map {conf}={log}: {conf} is not the channel's interface {channel} \
-                     (`[can] interface`, or --interface): give --map {channel}={log}"
-                )));
-            }
-            if !logged.contains(log) {
-                logged.push(log.clone());
+            let Some(b) = buses.iter().position(|n| n == conf).filter(|b| inputs & (1 << b) != 0) else {
+                let hint = match input_names[..] {
+                    [one] => format!(
+                        "the channel's interface {one} (`[can] interface`, `input_interface`, or --interface): give --map {one}={log}"
+                    ),
+                    _ => format!("an input interface of a channel ({})", input_names.join(", ")),
+                };
+                return Err(CliError::usage(format!("--map {conf}={log}: {conf} is not {hint}")));
+            };
+            if !logged[b].contains(log) {
+                logged[b].push(log.clone());
             }
         }
-        if logged.is_empty() {
-            logged.push(channel.clone());
+        if opts.map.is_empty() {
+            for (b, name) in buses.iter().enumerate() {
+                logged[b].push(name.clone());
+            }
         }
-        Ok(Interfaces { channel, logged })
+        Ok(Interfaces { buses, logged, inputs })
     }
 
+    /// The input buses, for messages: `can0`, or `can5 (read as can0 by --map)`.
     fn describe_logged(&self) -> String {
-        if self.logged == [self.channel.clone()] {
-            format!("interface {}", self.channel)
-        } else {
-            format!("interface {} (read as {} by --map)", self.logged.join(", "), self.channel)
-        }
+        let each: Vec<String> = (0..self.buses.len())
+            .filter(|b| self.inputs & (1 << b) != 0)
+            .map(|b| {
+                let (name, logged) = (&self.buses[b], &self.logged[b]);
+                if logged.len() == 1 && logged[0] == *name {
+                    name.clone()
+                } else if logged.is_empty() {
+                    format!("{name} (not read: no --map for it)")
+                } else {
+                    format!("{} (read as {name} by --map)", logged.join(", "))
+                }
+            })
+            .collect();
+        format!("interface {}", each.join(", "))
+    }
+
+    /// The input buses' names, joined.
+    fn input_names(&self) -> String {
+        let v: Vec<&str> = (0..self.buses.len())
+            .filter(|b| self.inputs & (1 << b) != 0)
+            .map(|b| self.buses[b].as_str())
+            .collect();
+        v.join(", ")
     }
 }
 
@@ -297,14 +312,15 @@ pub fn replay_log<R: BufRead>(
     let period_us = u64::from(plan.period_us);
     let mut engine = Engine::new(plan);
     let mut summary =
-        ReplaySummary { name: name.clone(), interface: interfaces.channel.clone(), ..Default::default() };
+        ReplaySummary { name: name.clone(), interface: interfaces.input_names(), ..Default::default() };
     let mut t0: Option<u64> = None;
     let mut write_error: Option<std::io::Error> = None;
-    let device = interfaces.channel.as_str();
+    let devices = interfaces.buses.as_slice();
     let mut next_progress = 0u64;
-    // The reader's indices of the interfaces read as the channel's, looked
-    // up again whenever it meets a new name (a handful of times per log).
-    let mut wanted: Vec<u16> = Vec::new();
+    // Per interface of the reader, the buses it is read as (a bit set),
+    // looked up again whenever it meets a new name (a handful of times
+    // per log).
+    let mut bus_of: Vec<u64> = Vec::new();
     let mut known = 0usize;
     // Input frames on the other interfaces, by the reader's index (the
     // last slot for names past its table).
@@ -313,11 +329,28 @@ pub fn replay_log<R: BufRead>(
         summary.frames_in += 1;
         if reader.interfaces().len() != known {
             known = reader.interfaces().len();
-            wanted = interfaces.logged.iter().filter_map(|n| reader.interface_index(n)).collect();
+            bus_of = reader
+                .interfaces()
+                .iter()
+                .map(|n| {
+                    interfaces
+                        .logged
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, l)| l.contains(n))
+                        .fold(0u64, |m, (b, _)| m | 1 << b)
+                })
+                .collect();
         }
-        let routed = engine.plan().routes(frame.id, frame.extended).next().is_some();
-        if !wanted.contains(&frame.iface) {
-            if routed {
+        let on = bus_of.get(usize::from(frame.iface)).copied().unwrap_or(0);
+        // An input of a channel whose input bus this frame is on.
+        let plan = engine.plan();
+        let routed =
+            plan.routes(frame.id, frame.extended).any(|ch| on & (1 << plan.channels[ch].input_bus) != 0);
+        if on & interfaces.inputs == 0 {
+            // Not an interface any channel reads: an input frame here is
+            // counted, for the summary and the --map hint.
+            if plan.routes(frame.id, frame.extended).next().is_some() {
                 let slot = usize::from(frame.iface).min(MAX_INTERFACES);
                 if elsewhere.len() <= slot {
                     elsewhere.resize(slot + 1, 0);
@@ -348,7 +381,7 @@ pub fn replay_log<R: BufRead>(
         // Step every tick before the one this frame belongs to.
         let due_tick = crate::service::engine::tick_of(frame.t_us, start, period_us);
         while engine.tick() < due_tick {
-            step(&mut engine, start, period_us, device, out, observer, &mut summary, &mut write_error);
+            step(&mut engine, start, period_us, devices, out, observer, &mut summary, &mut write_error);
         }
         observer.frame(&frame, engine.tick());
         if routed {
@@ -356,7 +389,8 @@ pub fn replay_log<R: BufRead>(
             // The channels whose input this is, by the same InputRoute::matches
             // as Plan::routes, which `run`'s receive thread uses.
             for ch in 0..engine.plan().channels.len() {
-                if !engine.plan().channels[ch].route.matches(frame.id, frame.extended) {
+                let c = &engine.plan().channels[ch];
+                if !c.route.matches(frame.id, frame.extended) || on & (1 << c.input_bus) == 0 {
                     continue;
                 }
                 match engine.offer(ch, frame.payload()) {
@@ -382,10 +416,11 @@ pub fn replay_log<R: BufRead>(
         .map(|(i, n)| (reader.interface(i as u16).to_string(), *n))
         .collect();
     let Some(start) = t0 else {
-        return Err(no_input_error(&summary, interfaces, engine.plan(), !wanted.is_empty()));
+        let appears = bus_of.iter().any(|m| m & interfaces.inputs != 0);
+        return Err(no_input_error(&summary, interfaces, engine.plan(), appears));
     };
     // The tick of the last frame is stepped too, so its outputs are sent.
-    step(&mut engine, start, period_us, device, out, observer, &mut summary, &mut write_error);
+    step(&mut engine, start, period_us, devices, out, observer, &mut summary, &mut write_error);
     if let Some(e) = write_error {
         return Err(CliError::write_named("the output", &e));
     }
@@ -414,15 +449,17 @@ fn no_input_error(summary: &ReplaySummary, interfaces: &Interfaces, plan: &Plan,
         .collect();
     let more = if others.len() > 8 { format!(" and {} more", others.len() - 8) } else { String::new() };
     let where_ = if appears { "has no input frame" } else { "does not appear in the log" };
+    // The hint names the input bus of the first channel.
+    let first_input = &interfaces.buses[plan.channels[0].input_bus];
     CliError::data(format!(
         "{name}: {} {where_}, but input frames ({}) were logged on {}{more}: \
          --map {}={} reads them as {}",
         interfaces.describe_logged(),
         messages.join(", "),
         listed.join(", "),
-        interfaces.channel,
+        first_input,
         others[0].0,
-        interfaces.channel,
+        first_input,
     ))
 }
 
@@ -431,7 +468,7 @@ fn step(
     engine: &mut Engine,
     start: u64,
     period_us: u64,
-    device: &str,
+    devices: &[String],
     out: &mut dyn FnMut(u64, &str, &OutFrame) -> std::io::Result<()>,
     observer: &mut dyn Observer,
     summary: &mut ReplaySummary,
@@ -443,11 +480,17 @@ fn step(
         summary.status_ticks[engine.status_of(ch) as usize] += 1;
     }
     engine.step(LoopHealth::default(), &mut |_, f| {
-        summary.frames_out += 1;
-        if write_error.is_none()
-            && let Err(e) = out(t_us, device, f)
-        {
-            *write_error = Some(e);
+        // Once on each of its buses, under the bus's name, as `run` sends it.
+        for (b, device) in devices.iter().enumerate() {
+            if f.buses & (1 << b) == 0 {
+                continue;
+            }
+            summary.frames_out += 1;
+            if write_error.is_none()
+                && let Err(e) = out(t_us, device, f)
+            {
+                *write_error = Some(e);
+            }
         }
     });
 }
@@ -557,9 +600,10 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
              --measured MESSAGE.SIGNAL (residuals); `-` is standard output",
         ));
     }
-    let config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
+    let mut config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
+    config.override_interface(args.log.interface.as_deref()).map_err(super::config_error)?;
     let plan = super::compile_plan(&config)?;
-    let interfaces = Interfaces::resolve(&config, &args.log)?;
+    let interfaces = Interfaces::resolve(&plan, &args.log)?;
     if args.measured.is_some() && args.input.is_none() {
         return Err(CliError::usage("replay --measured needs an INPUT log that carries the measured signal"));
     }

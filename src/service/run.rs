@@ -32,8 +32,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use socketcan::tokio::CanSocket;
-use socketcan::{CanFilter, CanFrame, EmbeddedFrame, ExtendedId, Id, SocketOptions, StandardId};
+use socketcan::CanFrame;
+
+use crate::can::socket::{self, Received, RxSocket, Sent, TxSocket};
 
 use crate::can::log::write_frame;
 use crate::can::plan::Plan;
@@ -94,10 +95,13 @@ impl InputWindow {
     }
 }
 
-/// A consumed input frame for `--record`: the tick's time and the frame.
+/// A frame for `--record`: an input consumed (stamped with its tick's
+/// time) or an output sent (stamped when sent), and its bus.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Recorded {
     pub t_us: u64,
+    /// Index into [`Plan::buses`].
+    pub bus: u8,
     pub id: u32,
     pub extended: bool,
     pub len: u8,
@@ -153,12 +157,13 @@ const OUT_RING: usize = 1024;
 const RECORD_RING: usize = 8192;
 
 pub fn run(args: &RunArgs) -> Result<(), CliError> {
-    let config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
+    let mut config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
+    config.override_interface(args.interface.as_deref()).map_err(super::config_error)?;
     let plan = Plan::compile(&config).map_err(super::config_error)?;
     for w in &plan.warnings {
         tracing::warn!("{w}");
     }
-    let interface = args.interface.clone().unwrap_or_else(|| config.can.interface.clone());
+    let interfaces = plan.buses.join(",");
     let mut record = match &args.record {
         Some(p) => {
             crate::error::create_parent(p)?;
@@ -169,7 +174,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         None => None,
     };
     tracing::info!(
-        interface,
+        interfaces,
         channels = plan.channels.len(),
         period_us = plan.period_us,
         config = %config.origin,
@@ -205,13 +210,15 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let rx_priority = (config.rt.priority > 0).then(|| (config.rt.priority + 1).min(99));
     let rx_cpu = config.rt.rx_cpu;
     let rx = {
-        let (plan, shared, counters, interface) =
-            (plan.clone(), shared.clone(), counters.clone(), interface.clone());
+        let (plan, shared, counters) = (plan.clone(), shared.clone(), counters.clone());
         std::thread::Builder::new()
             .name("epb-rx".into())
-            .spawn(move || receive_thread(plan, interface, publisher, rx_priority, rx_cpu, shared, counters))
+            .spawn(move || receive_thread(plan, publisher, rx_priority, rx_cpu, shared, counters))
             .map_err(|e| software("receive thread", &e))?
     };
+    // What the transmitter sent, for the record.
+    let (sent_tx, mut sent_rx) = rtrb::RingBuffer::<Recorded>::new(RECORD_RING);
+    let mut sent_tx = recording.then_some(sent_tx);
 
     // The record writer: a thread of its own, so that a slow disk delays
     // neither the transmitter nor the loop; the loop's pushes into its
@@ -220,7 +227,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let writer = match record.take() {
         None => None,
         Some((mut w, path)) => {
-            let (done, interface) = (writer_done.clone(), interface.clone());
+            let (done, buses) = (writer_done.clone(), plan.buses.clone());
             let thread = std::thread::Builder::new()
                 .name("epb-record".into())
                 .spawn(move || -> Result<(), String> {
@@ -228,7 +235,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                         |e: std::io::Error| format!("{}: cannot write the record: {e}", path.display());
                     loop {
                         let last = done.load(Ordering::Acquire);
-                        write_records(&mut w, &interface, &mut rec_rx).map_err(fail)?;
+                        write_records(&mut w, &buses, &mut rec_rx, &mut sent_rx).map_err(fail)?;
                         if last {
                             return w.flush().map_err(fail);
                         }
@@ -248,7 +255,8 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let io_result: Result<(), CliError> = runtime.block_on(async {
         let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
             .map_err(|e| software("SIGTERM handler", &e))?;
-        let transmit = transmit(&interface, plan.period_us, &mut out_rx, &counters);
+        let transmit =
+            transmit(&plan.buses, plan.period_us, &mut out_rx, &mut sent_tx, &counters, realtime_offset_ns);
         tokio::select! {
             _ = transmit => Ok(()),
             died = supervise_threads(&loop_thread, &rx, writer.as_ref()) => Err(died),
@@ -418,6 +426,7 @@ impl LoopBody {
         // The same tick on the wall clock, for the record.
         let t_us = ((i128::from(t_ns) + self.realtime_offset_ns).max(0) / 1000) as u64;
         for (ch, out) in self.slots.iter_mut().enumerate() {
+            let bus = self.engine.plan().channels[ch].input_bus as u8;
             out.update();
             let window = out.output_buffer();
             // Frames the receiver rejected (length, checksum): counted at
@@ -432,7 +441,7 @@ impl LoopBody {
                 // record rejects them on the same tick (up to the few kept).
                 let kept = window.rejected_len.min(usize::try_from(n).unwrap_or(usize::MAX));
                 for s in &window.rejected_samples[window.rejected_len - kept..window.rejected_len] {
-                    record(&mut self.rec_tx, t_us, s, counters);
+                    record(&mut self.rec_tx, t_us, bus, s, counters);
                 }
             }
             let applied = &mut self.applied[ch];
@@ -465,7 +474,7 @@ impl LoopBody {
                 if lost > 0 {
                     counters.inputs_lost.fetch_add(lost, Ordering::Relaxed);
                 }
-                record(&mut self.rec_tx, t_us, s, counters);
+                record(&mut self.rec_tx, t_us, bus, s, counters);
             }
         }
         // Overrun: the loop fell behind by more than the configured
@@ -538,9 +547,17 @@ impl LoopBody {
 
 /// Hands a frame the loop consumed at the tick of wall time `t_us` to the
 /// record writer, if recording; a full ring is counted, never waited for.
-fn record(rec_tx: &mut Option<rtrb::Producer<Recorded>>, t_us: u64, s: &InputSample, counters: &Counters) {
+fn record(
+    rec_tx: &mut Option<rtrb::Producer<Recorded>>,
+    t_us: u64,
+    bus: u8,
+    s: &InputSample,
+    counters: &Counters,
+) {
     if let Some(rec_tx) = rec_tx
-        && rec_tx.push(Recorded { t_us, id: s.id, extended: s.extended, len: s.len, data: s.data }).is_err()
+        && rec_tx
+            .push(Recorded { t_us, bus, id: s.id, extended: s.extended, len: s.len, data: s.data })
+            .is_err()
     {
         counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
     }
@@ -654,12 +671,12 @@ async fn supervise_threads(
 }
 
 /// The receive thread: its own current-thread runtime, SCHED_FIFO at
-/// `priority` when permitted; opens the interface (and reopens it with
-/// backoff when it goes away) until the loop is asked to stop.
+/// `priority` when permitted; one task per input bus, each opening its
+/// interface (and reopening it with backoff when it goes away) until the
+/// loop is asked to stop. One bus lost leaves the others reading.
 fn receive_thread(
     plan: Plan,
-    interface: String,
-    mut publisher: InputPublisher,
+    publisher: InputPublisher,
     priority: Option<i32>,
     cpu: Option<usize>,
     shared: Arc<LoopShared>,
@@ -688,127 +705,181 @@ fn receive_thread(
         tracing::error!("receive thread: cannot start its runtime; no input will be read");
         return;
     };
-    let filters: Vec<CanFilter> = plan
-        .channels
-        .iter()
-        .map(|c| {
-            let (id, mask) = c.route.filter();
-            let flags = libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG;
-            if c.route.extended {
-                CanFilter::new(id | libc::CAN_EFF_FLAG, mask | flags)
-            } else {
-                CanFilter::new(id, mask | flags)
-            }
-        })
-        .collect();
-    runtime.block_on(async {
-        let mut backoff = BACKOFF_MIN;
-        let mut check = tokio::time::interval(Duration::from_millis(50));
-        while !shared.stop.load(Ordering::Acquire) {
-            let (socket, ifindex) = match open(&interface, &filters) {
-                Ok(opened) => {
-                    tracing::info!(interface, "CAN interface open");
-                    backoff = BACKOFF_MIN;
-                    opened
-                }
-                Err(e) => {
-                    if backoff == BACKOFF_MIN {
-                        tracing::warn!(
-                            interface,
-                            "cannot open the CAN interface ({e}); retrying with backoff"
-                        );
-                    }
-                    tokio::time::sleep(backoff).await;
-                    backoff = (backoff * 2).min(BACKOFF_MAX);
-                    continue;
-                }
-            };
-            let reason = loop {
-                tokio::select! {
-                    r = socket.read_frame_with_timestamp() => match r {
-                        Ok((frame, stamp)) => {
-                            counters.rx_frames.fetch_add(1, Ordering::Relaxed);
-                            let rx_ns = monotonic_of(stamp);
-                            on_frame(&plan, &frame, rx_ns, &mut publisher, &counters);
-                        }
-                        Err(e) => break Some(e),
-                    },
-                    _ = check.tick() => {
-                        if shared.stop.load(Ordering::Acquire) {
-                            break None;
-                        }
-                        // A deleted interface does not always fail the read:
-                        // check that the name still means the same index.
-                        if interface_index(&interface) != Some(ifindex) {
-                            break Some(std::io::Error::from_raw_os_error(libc::ENODEV));
-                        }
-                    }
-                }
-            };
-            let Some(reason) = reason else { break };
-            tracing::warn!(interface, "CAN interface lost ({reason}); reopening");
-            tokio::time::sleep(BACKOFF_MIN).await;
+    // The tasks share the publisher on this one thread, never across an await.
+    let publisher = std::rc::Rc::new(std::cell::RefCell::new(publisher));
+    let local = tokio::task::LocalSet::new();
+    for bus in 0..plan.buses.len() {
+        if !plan.channels.iter().any(|c| c.input_bus == bus) {
+            continue;
         }
-    });
+        let (plan, publisher, shared, counters) =
+            (plan.clone(), publisher.clone(), shared.clone(), counters.clone());
+        local.spawn_local(async move { receive_bus(&plan, bus, &publisher, &shared, &counters).await });
+    }
+    runtime.block_on(local);
 }
 
-/// The transmit task: every period, sends what the loop produced, on a
-/// socket of its own that receives nothing; reopened like the receiver's.
-async fn transmit(interface: &str, period_us: u32, ring: &mut rtrb::Consumer<TxFrame>, counters: &Counters) {
+/// One input bus: reads its frames into the publisher, reopening the
+/// interface with backoff while it is missing, until the stop.
+async fn receive_bus(
+    plan: &Plan,
+    bus: usize,
+    publisher: &std::cell::RefCell<InputPublisher>,
+    shared: &LoopShared,
+    counters: &Counters,
+) {
+    let interface = plan.buses[bus].as_str();
+    let filters = socket::input_filters(plan, bus);
     let mut backoff = BACKOFF_MIN;
-    let mut tick = tokio::time::interval(Duration::from_micros(u64::from(period_us)));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut last_report = std::time::Instant::now();
-    loop {
-        let opened = CanSocket::open(interface).and_then(|s| {
-            s.set_filter_drop_all()?;
-            Ok(s)
-        });
-        let (socket, ifindex) = match (opened, interface_index(interface)) {
-            (Ok(s), Some(index)) => {
+    let mut check = tokio::time::interval(Duration::from_millis(50));
+    while !shared.stop.load(Ordering::Acquire) {
+        let socket = match RxSocket::open(interface, &filters) {
+            Ok(s) => {
+                tracing::info!(interface, "CAN interface open for input");
                 backoff = BACKOFF_MIN;
-                (s, index)
+                s
             }
-            _ => {
-                // Frames for a missing bus are dropped, and counted.
-                counters.drop_frames(&counters.tx_dropped, drain(ring));
+            Err(e) => {
+                if backoff == BACKOFF_MIN {
+                    tracing::warn!(interface, "cannot open the CAN interface ({e}); retrying with backoff");
+                }
                 tokio::time::sleep(backoff).await;
                 backoff = (backoff * 2).min(BACKOFF_MAX);
                 continue;
             }
         };
-        let mut last_check = std::time::Instant::now();
-        loop {
-            tick.tick().await;
-            if send_all(&socket, ring, counters).is_err() {
-                break;
-            }
-            if last_check.elapsed() >= Duration::from_millis(100) {
-                last_check = std::time::Instant::now();
-                if interface_index(interface) != Some(ifindex) {
-                    break;
+        let reason = loop {
+            tokio::select! {
+                r = socket.read() => match r {
+                    Ok((frame, stamp)) => {
+                        counters.rx_frames.fetch_add(1, Ordering::Relaxed);
+                        let rx_ns = monotonic_of(stamp);
+                        on_frame(plan, bus, &frame, rx_ns, &mut publisher.borrow_mut(), counters);
+                    }
+                    Err(e) => break Some(e),
+                },
+                _ = check.tick() => {
+                    if shared.stop.load(Ordering::Acquire) {
+                        break None;
+                    }
+                    if socket.vanished(interface) {
+                        break Some(std::io::Error::from_raw_os_error(libc::ENODEV));
+                    }
                 }
             }
-            if last_report.elapsed() >= Duration::from_secs(10) {
-                last_report = std::time::Instant::now();
-                report_counters(counters);
-            }
-        }
+        };
+        let Some(reason) = reason else { break };
+        tracing::warn!(interface, "CAN interface lost ({reason}); reopening");
         tokio::time::sleep(BACKOFF_MIN).await;
     }
 }
 
-fn open(interface: &str, filters: &[CanFilter]) -> std::io::Result<(CanSocket, u32)> {
-    let index = interface_index(interface).ok_or_else(|| std::io::Error::from_raw_os_error(libc::ENODEV))?;
-    let socket = CanSocket::open_if(index)?;
-    socket.set_filters(filters)?;
-    // Kernel receive timestamps: a frame is applied at the tick of its
-    // arrival on the bus, not of the moment this task got to read it, so a
-    // busy receive task does not shift the input (and candump's capture of
-    // the same frames, replayed, gives the same estimates).
-    socket.set_recv_timestamp(true)?;
-    socket.set_error_filter_accept_all()?;
-    Ok((socket, index))
+/// One output bus of the transmitter: its socket while it has one, and
+/// when to try to open it again.
+struct TxBus {
+    socket: Option<TxSocket>,
+    backoff: Duration,
+    retry_at: std::time::Instant,
+}
+
+/// The transmit task: every period, sends what the loop produced on each
+/// frame's buses, each through a socket of its own that receives nothing.
+/// A bus that is missing or goes away is reopened with backoff; its
+/// frames are dropped and counted meanwhile, and the other buses go on.
+async fn transmit(
+    buses: &[String],
+    period_us: u32,
+    ring: &mut rtrb::Consumer<TxFrame>,
+    sent: &mut Option<rtrb::Producer<Recorded>>,
+    counters: &Counters,
+    realtime_offset_ns: i128,
+) {
+    let now = std::time::Instant::now();
+    let mut state: Vec<TxBus> =
+        buses.iter().map(|_| TxBus { socket: None, backoff: BACKOFF_MIN, retry_at: now }).collect();
+    let mut tick = tokio::time::interval(Duration::from_micros(u64::from(period_us)));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last_report = std::time::Instant::now();
+    let mut last_check = std::time::Instant::now();
+    loop {
+        tick.tick().await;
+        let now = std::time::Instant::now();
+        let check = now.duration_since(last_check) >= Duration::from_millis(100);
+        if check {
+            last_check = now;
+        }
+        for (b, bus) in state.iter_mut().enumerate() {
+            let interface = buses[b].as_str();
+            if bus.socket.as_ref().is_some_and(|s| check && s.vanished(interface)) {
+                tracing::warn!(interface, "CAN interface lost for output; reopening");
+                bus.socket = None;
+                bus.retry_at = now + BACKOFF_MIN;
+            }
+            if bus.socket.is_none() && now >= bus.retry_at {
+                match TxSocket::open(interface) {
+                    Ok(s) => {
+                        tracing::info!(interface, "CAN interface open for output");
+                        bus.socket = Some(s);
+                        bus.backoff = BACKOFF_MIN;
+                    }
+                    Err(_) => {
+                        bus.retry_at = now + bus.backoff;
+                        bus.backoff = (bus.backoff * 2).min(BACKOFF_MAX);
+                    }
+                }
+            }
+        }
+        while let Some(TxFrame { frame: f, expires_ns }) = next_fresh(ring, rt::clock::now_ns(), counters) {
+            // The time of the tick it was computed for (its expiry less its
+            // message's period), as `replay` stamps its outputs.
+            let tick_ns = expires_ns.saturating_sub(u64::from(f.period_ticks) * u64::from(period_us) * 1000);
+            for (b, bus) in state.iter_mut().enumerate() {
+                if f.buses & (1 << b) == 0 {
+                    continue;
+                }
+                // Frames for a missing bus are dropped, and counted.
+                let Some(socket) = &bus.socket else {
+                    counters.drop_frames(&counters.tx_dropped, 1);
+                    continue;
+                };
+                match socket.try_send(f.id, f.extended, f.payload()) {
+                    Ok(Sent::Sent) => {
+                        counters.tx_sent.fetch_add(1, Ordering::Relaxed);
+                        if let Some(sent) = sent.as_mut() {
+                            let wall = i128::from(tick_ns) + realtime_offset_ns;
+                            let mut data = [0u8; 8];
+                            data[..f.payload().len()].copy_from_slice(f.payload());
+                            let r = Recorded {
+                                t_us: (wall.max(0) / 1000) as u64,
+                                bus: b as u8,
+                                id: f.id,
+                                extended: f.extended,
+                                len: f.len,
+                                data,
+                            };
+                            if sent.push(r).is_err() {
+                                counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
+                            }
+                        }
+                    }
+                    Ok(Sent::Dropped) => counters.drop_frames(&counters.tx_dropped, 1),
+                    Err(e) => {
+                        tracing::warn!(
+                            interface = buses[b].as_str(),
+                            "CAN interface lost for output ({e}); reopening"
+                        );
+                        counters.drop_frames(&counters.tx_dropped, 1);
+                        bus.socket = None;
+                        bus.retry_at = now + BACKOFF_MIN;
+                    }
+                }
+            }
+        }
+        if last_report.elapsed() >= Duration::from_secs(10) {
+            last_report = std::time::Instant::now();
+            report_counters(counters);
+        }
+    }
 }
 
 /// The kernel's CLOCK_REALTIME receive stamp on the loop's CLOCK_MONOTONIC
@@ -821,104 +892,57 @@ fn monotonic_of(stamp: std::time::SystemTime) -> u64 {
     now_mono.saturating_sub(behind)
 }
 
-/// The interface's index, if it exists.
-fn interface_index(interface: &str) -> Option<u32> {
-    let name = std::ffi::CString::new(interface).ok()?;
-    // SAFETY: `name` is a valid NUL-terminated string for the call's duration.
-    let index = unsafe { libc::if_nametoindex(name.as_ptr()) };
-    (index != 0).then_some(index)
-}
-
-/// Publishes an input frame, with the channel's few before it, to every
-/// channel it belongs to.
-fn on_frame(plan: &Plan, frame: &CanFrame, rx_ns: u64, publisher: &mut InputPublisher, counters: &Counters) {
-    let data = match frame {
-        CanFrame::Data(f) => f,
-        CanFrame::Error(_) => {
+/// Publishes an input frame of bus `bus`, with the channel's few before
+/// it, to every channel that reads it from that bus.
+fn on_frame(
+    plan: &Plan,
+    bus: usize,
+    frame: &CanFrame,
+    rx_ns: u64,
+    publisher: &mut InputPublisher,
+    counters: &Counters,
+) {
+    let (id, extended, data) = match socket::parts(frame) {
+        Received::Data { id, extended, data } => (id, extended, data),
+        Received::Error => {
             counters.bus_errors.fetch_add(1, Ordering::Relaxed);
             return;
         }
-        CanFrame::Remote(_) => return,
-    };
-    let (id, extended) = match data.id() {
-        Id::Standard(s) => (u32::from(s.as_raw()), false),
-        Id::Extended(x) => (x.as_raw(), true),
+        Received::Remote => return,
     };
     for ch in plan.routes(id, extended) {
-        publisher.publish(ch, rx_ns, id, extended, data.data());
-    }
-}
-
-/// Sends what the loop produced without waiting: a frame the kernel will
-/// not queue now is dropped and counted, and so is a frame that is stale
-/// (its message's period has passed since the tick it was computed for:
-/// after a stall the backlog is dropped and the first frame out is a
-/// current one). Errors other than a full queue mean the interface is gone.
-fn send_all(
-    socket: &CanSocket,
-    ring: &mut rtrb::Consumer<TxFrame>,
-    counters: &Counters,
-) -> std::io::Result<()> {
-    while let Some(f) = next_fresh(ring, rt::clock::now_ns(), counters) {
-        // Output IDs are checked when the plan is compiled; should one
-        // still not build, the frame is dropped, never sent as another ID.
-        let id: Option<Id> = if f.extended {
-            ExtendedId::new(f.id).map(Id::Extended)
-        } else {
-            u16::try_from(f.id).ok().and_then(StandardId::new).map(Id::Standard)
-        };
-        let Some(frame) = id.and_then(|id| CanFrame::new(id, f.payload())) else {
-            counters.drop_frames(&counters.tx_dropped, 1);
-            continue;
-        };
-        match socket.try_write_frame(frame) {
-            Ok(()) => {
-                counters.tx_sent.fetch_add(1, Ordering::Relaxed);
-            }
-            Err(e) if matches!(e.raw_os_error(), Some(libc::ENOBUFS) | Some(libc::EAGAIN)) => {
-                counters.drop_frames(&counters.tx_dropped, 1);
-            }
-            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
-                counters.drop_frames(&counters.tx_dropped, 1);
-            }
-            // A downed interface: keep the socket, drop the frame; the
-            // index check notices when the interface is deleted.
-            Err(e) if e.raw_os_error() == Some(libc::ENETDOWN) => {
-                counters.drop_frames(&counters.tx_dropped, 1);
-            }
-            Err(e) => return Err(e),
+        if plan.channels[ch].input_bus == bus {
+            publisher.publish(ch, rx_ns, id, extended, data);
         }
     }
-    Ok(())
 }
 
 /// The next frame of the ring that is still current at `now_ns`; the stale
 /// ones before it are dropped and counted.
-fn next_fresh(ring: &mut rtrb::Consumer<TxFrame>, now_ns: u64, counters: &Counters) -> Option<OutFrame> {
-    while let Ok(TxFrame { frame, expires_ns }) = ring.pop() {
-        if now_ns <= expires_ns {
-            return Some(frame);
+fn next_fresh(ring: &mut rtrb::Consumer<TxFrame>, now_ns: u64, counters: &Counters) -> Option<TxFrame> {
+    while let Ok(f) = ring.pop() {
+        if now_ns <= f.expires_ns {
+            return Some(f);
         }
         counters.drop_frames(&counters.tx_stale, 1);
     }
     None
 }
 
-fn drain(ring: &mut rtrb::Consumer<TxFrame>) -> u64 {
-    let mut n = 0;
-    while ring.pop().is_ok() {
-        n += 1;
-    }
-    n
-}
-
+/// Writes what the loop consumed and the transmitter sent since the last
+/// call, in time order, each under its bus's name.
 fn write_records(
     w: &mut impl Write,
-    interface: &str,
-    ring: &mut rtrb::Consumer<Recorded>,
+    buses: &[String],
+    consumed: &mut rtrb::Consumer<Recorded>,
+    sent: &mut rtrb::Consumer<Recorded>,
 ) -> std::io::Result<()> {
-    while let Ok(r) = ring.pop() {
-        write_frame(w, r.t_us, interface, r.id, r.extended, &r.data[..usize::from(r.len)])?;
+    let mut batch: Vec<Recorded> = std::iter::from_fn(|| consumed.pop().ok()).collect();
+    batch.extend(std::iter::from_fn(|| sent.pop().ok()));
+    batch.sort_by_key(|r| r.t_us);
+    for r in &batch {
+        let bus = buses.get(usize::from(r.bus)).map_or("?", String::as_str);
+        write_frame(w, r.t_us, bus, r.id, r.extended, &r.data[..usize::from(r.len)])?;
     }
     w.flush()
 }
@@ -965,7 +989,7 @@ mod tests {
     use super::*;
 
     fn out(tick: u64) -> OutFrame {
-        OutFrame { id: 0x0CFF_3080, extended: true, len: 8, data: [0; 8], tick, period_ticks: 10 }
+        OutFrame { id: 0x0CFF_3080, extended: true, len: 8, data: [0; 8], tick, period_ticks: 10, buses: 1 }
     }
 
     #[test]
@@ -1067,8 +1091,8 @@ mod tests {
         // Ticks 0..=590 expired at 10..=600 ms: 60 stale frames. Tick 600's
         // frame is current until 610 ms: it goes out, and only it.
         let first = next_fresh(&mut rx, now_ns, &counters).expect("a current frame");
-        assert_eq!(first.tick, 600);
-        assert_eq!(next_fresh(&mut rx, now_ns, &counters), None);
+        assert_eq!(first.frame.tick, 600);
+        assert!(next_fresh(&mut rx, now_ns, &counters).is_none());
         assert_eq!(counters.tx_stale.load(Ordering::Relaxed), 60);
         assert_eq!(counters.dropped_frames_total.load(Ordering::Relaxed), 60);
         // A frame exactly at its expiry time is still current.

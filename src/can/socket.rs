@@ -1,0 +1,148 @@
+//! SocketCAN for `run`: one receive socket per input bus (kernel filters
+//! for the inputs wanted from that bus, kernel receive stamps) and one
+//! transmit socket per output bus (receives nothing, never blocks). The
+//! daemon's wiring (threads, rings, reopening) is in `service::run`; this
+//! is only the sockets.
+
+use std::io;
+use std::time::SystemTime;
+
+use socketcan::tokio::CanSocket;
+use socketcan::{CanFilter, CanFrame, EmbeddedFrame, ExtendedId, Id, SocketOptions, StandardId};
+
+use crate::can::plan::Plan;
+
+/// The interface's index, if it exists now.
+pub fn interface_index(interface: &str) -> Option<u32> {
+    nix::net::if_::if_nametoindex(interface).ok().filter(|&i| i != 0)
+}
+
+/// The kernel filters of bus `bus`: the input route of every channel that
+/// reads it, data frames only.
+pub fn input_filters(plan: &Plan, bus: usize) -> Vec<CanFilter> {
+    plan.channels
+        .iter()
+        .filter(|c| c.input_bus == bus)
+        .map(|c| {
+            let (id, mask) = c.route.filter();
+            let flags = libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG;
+            if c.route.extended {
+                CanFilter::new(id | libc::CAN_EFF_FLAG, mask | flags)
+            } else {
+                CanFilter::new(id, mask | flags)
+            }
+        })
+        .collect()
+}
+
+/// What a receive socket read.
+pub enum Received<'a> {
+    /// A classic data frame: ID, 29-bit or not, payload.
+    Data { id: u32, extended: bool, data: &'a [u8] },
+    /// An error frame (the socket accepts them all, to count bus errors).
+    Error,
+    /// A remote frame: not input.
+    Remote,
+}
+
+/// The parts of a received frame.
+pub fn parts(frame: &CanFrame) -> Received<'_> {
+    match frame {
+        CanFrame::Data(f) => {
+            let (id, extended) = match f.id() {
+                Id::Standard(s) => (u32::from(s.as_raw()), false),
+                Id::Extended(x) => (x.as_raw(), true),
+            };
+            Received::Data { id, extended, data: f.data() }
+        }
+        CanFrame::Error(_) => Received::Error,
+        CanFrame::Remote(_) => Received::Remote,
+    }
+}
+
+/// A receive socket bound to one interface.
+pub struct RxSocket {
+    socket: CanSocket,
+    ifindex: u32,
+}
+
+impl RxSocket {
+    /// Opens `interface` with `filters`, kernel receive timestamps and
+    /// every error frame.
+    pub fn open(interface: &str, filters: &[CanFilter]) -> io::Result<RxSocket> {
+        let ifindex = interface_index(interface).ok_or_else(|| io::Error::from_raw_os_error(libc::ENODEV))?;
+        let socket = CanSocket::open_if(ifindex)?;
+        socket.set_filters(filters)?;
+        // Kernel receive timestamps: a frame is applied at the tick of its
+        // arrival on the bus, not of the moment a task got to read it, so a
+        // busy receive task does not shift the input (and candump's capture
+        // of the same frames, replayed, gives the same estimates).
+        socket.set_recv_timestamp(true)?;
+        socket.set_error_filter_accept_all()?;
+        Ok(RxSocket { socket, ifindex })
+    }
+
+    /// The next frame and its kernel receive stamp (CLOCK_REALTIME).
+    pub async fn read(&self) -> io::Result<(CanFrame, SystemTime)> {
+        self.socket.read_frame_with_timestamp().await
+    }
+
+    /// Whether the interface name no longer means the interface this
+    /// socket is bound to (deleted, or deleted and made again): a deleted
+    /// interface does not always fail the read.
+    pub fn vanished(&self, interface: &str) -> bool {
+        interface_index(interface) != Some(self.ifindex)
+    }
+}
+
+/// What became of a frame handed to [`TxSocket::try_send`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sent {
+    Sent,
+    /// Not sent, and the socket is still good: the kernel's queue is full,
+    /// the interface is down, or the ID cannot be built (never sent as
+    /// another ID).
+    Dropped,
+}
+
+/// A transmit socket on one interface: receives nothing.
+pub struct TxSocket {
+    socket: CanSocket,
+    ifindex: u32,
+}
+
+impl TxSocket {
+    pub fn open(interface: &str) -> io::Result<TxSocket> {
+        let ifindex = interface_index(interface).ok_or_else(|| io::Error::from_raw_os_error(libc::ENODEV))?;
+        let socket = CanSocket::open_if(ifindex)?;
+        socket.set_filter_drop_all()?;
+        Ok(TxSocket { socket, ifindex })
+    }
+
+    /// Sends without waiting; an error other than [`Sent::Dropped`]'s means
+    /// the interface is gone.
+    pub fn try_send(&self, id: u32, extended: bool, payload: &[u8]) -> io::Result<Sent> {
+        let id: Option<Id> = if extended {
+            ExtendedId::new(id).map(Id::Extended)
+        } else {
+            u16::try_from(id).ok().and_then(StandardId::new).map(Id::Standard)
+        };
+        let Some(frame) = id.and_then(|id| CanFrame::new(id, payload)) else { return Ok(Sent::Dropped) };
+        match self.socket.try_write_frame(frame) {
+            Ok(()) => Ok(Sent::Sent),
+            Err(e) if matches!(e.raw_os_error(), Some(libc::ENOBUFS) | Some(libc::EAGAIN)) => {
+                Ok(Sent::Dropped)
+            }
+            Err(e) if e.kind() == io::ErrorKind::WouldBlock => Ok(Sent::Dropped),
+            // A downed interface: keep the socket, drop the frame; the
+            // index check notices when the interface is deleted.
+            Err(e) if e.raw_os_error() == Some(libc::ENETDOWN) => Ok(Sent::Dropped),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// As [`RxSocket::vanished`].
+    pub fn vanished(&self, interface: &str) -> bool {
+        interface_index(interface) != Some(self.ifindex)
+    }
+}
