@@ -311,25 +311,23 @@ fn resolve_buses(cfg: &Config) -> Result<(Vec<String>, ChannelBuses), ConfigErro
 }
 
 /// The buses a frame sent on the buses `sent` reaches: those, and every
-/// bus a declared bridge copies them to, transitively.
+/// bus a declared bridge copies them to, transitively (through
+/// interfaces no channel names too).
 fn reached(cfg: &Config, buses: &[String], sent: u64) -> u64 {
-    let mut reach = sent;
+    let mut names: Vec<&str> =
+        buses.iter().enumerate().filter(|(i, _)| sent & (1 << i) != 0).map(|(_, n)| n.as_str()).collect();
     loop {
-        let mut more = reach;
+        let before = names.len();
         for b in &cfg.can.bridges {
-            let from = buses.iter().position(|n| *n == b.from);
-            let to = buses.iter().position(|n| *n == b.to);
-            if let (Some(from), Some(to)) = (from, to)
-                && reach & (1 << from) != 0
-            {
-                more |= 1 << to;
+            if names.contains(&b.from.as_str()) && !names.contains(&b.to.as_str()) {
+                names.push(&b.to);
             }
         }
-        if more == reach {
-            return reach;
+        if names.len() == before {
+            break;
         }
-        reach = more;
     }
+    buses.iter().enumerate().filter(|(_, n)| names.contains(&n.as_str())).fold(0, |m, (i, _)| m | 1 << i)
 }
 
 /// The loop guard: no frame the daemon sends may be taken as input. A
