@@ -29,11 +29,14 @@ canlog() { python3 "$HIL_LIB/canlog" --dbc "$DBC" "$@"; }
 # (NAME-replay.log, NAME-replay.csv), check the run's periods, then hand
 # both to the comparison hook:
 #   $HIL_COMPARE RUN.log REPLAY.log REPLAY.csv INPUT.log   (exit 0/1/77)
+# REPLAY_ARGS, when set (even empty), replaces replay's `--interface $HIL_IF`
+# (a case whose config names its interfaces itself sets it to "").
 run_vs_replay() {
   local dir=$1 name=$2 cap=$3 rc
   shift 3
   canlog split "$cap" "$@" --in "$dir/$name-input.log" --out "$dir/$name-run.log"
-  epb replay --interface "$HIL_IF" "$dir/$name-input.log" -o "$dir/$name-replay.log" --csv "$dir/$name-replay.csv" ||
+  # shellcheck disable=SC2086  # REPLAY_ARGS: words
+  epb replay ${REPLAY_ARGS---interface "$HIL_IF"} "$dir/$name-input.log" -o "$dir/$name-replay.log" --csv "$dir/$name-replay.csv" ||
     { echo "$name: replay of the captured input failed"; return 1; }
   echo "$name: periods of the run's frames"
   canlog period "$dir/$name-run.log" || { echo "$name: output periods wrong"; return 1; }
