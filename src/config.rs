@@ -156,6 +156,65 @@ impl Default for RtSection {
     }
 }
 
+/// `[j1939]`: address claiming (SAE J1939-81) for the outputs' source
+/// addresses (README "J1939 address claim").
+#[derive(Clone, Debug, Deserialize, PartialEq, Eq)]
+#[serde(deny_unknown_fields, default)]
+pub struct J1939Section {
+    /// Claim each output source address on each bus it is sent on.
+    pub address_claim: bool,
+    /// The NAME's fields. With several source addresses, the k-th (in
+    /// channel order, from 0) gets `ecu_instance + k`.
+    pub arbitrary_address_capable: bool,
+    pub industry_group: u8,
+    pub vehicle_system_instance: u8,
+    pub vehicle_system: u8,
+    pub function: u8,
+    pub function_instance: u8,
+    pub ecu_instance: u8,
+    pub manufacturer_code: u16,
+    pub identity_number: u32,
+    /// The addresses an arbitrary-address-capable NAME may move to.
+    pub address_range_min: u8,
+    pub address_range_max: u8,
+}
+
+impl Default for J1939Section {
+    fn default() -> Self {
+        J1939Section {
+            address_claim: false,
+            arbitrary_address_capable: false,
+            industry_group: 1,
+            vehicle_system_instance: 0,
+            vehicle_system: 0,
+            function: 9,
+            function_instance: 0,
+            ecu_instance: 0,
+            manufacturer_code: 0,
+            identity_number: 0,
+            address_range_min: 128,
+            address_range_max: 247,
+        }
+    }
+}
+
+impl J1939Section {
+    /// The NAME fields, with `ecu_instance` raised by `k`.
+    pub fn fields(&self, k: u8) -> crate::can::j1939::NameFields {
+        crate::can::j1939::NameFields {
+            arbitrary_address_capable: self.arbitrary_address_capable,
+            industry_group: self.industry_group,
+            vehicle_system_instance: self.vehicle_system_instance,
+            vehicle_system: self.vehicle_system,
+            function: self.function,
+            function_instance: self.function_instance,
+            ecu_instance: self.ecu_instance.saturating_add(k),
+            manufacturer_code: self.manufacturer_code,
+            identity_number: self.identity_number,
+        }
+    }
+}
+
 /// How a channel's input frame is recognised.
 #[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
@@ -283,6 +342,8 @@ struct RawConfig {
     #[serde(default)]
     model: ModelParams,
     #[serde(default)]
+    j1939: J1939Section,
+    #[serde(default)]
     channels: Vec<ChannelSection>,
 }
 
@@ -318,6 +379,7 @@ pub struct Config {
     pub dbc: Vec<DbcSource>,
     pub rt: RtSection,
     pub model: ModelParams,
+    pub j1939: J1939Section,
     pub channels: Vec<Channel>,
 }
 
@@ -511,7 +573,16 @@ impl Config {
                 .collect(),
             _ => vec![DbcSource::Bundled],
         };
-        Ok(Config { origin, can: raw.can, dbc, rt: raw.rt, model: raw.model, channels })
+        if let Err(e) = raw.j1939.fields(0).check() {
+            return Err(invalid(format!("[j1939] {e}")));
+        }
+        let (lo, hi) = (raw.j1939.address_range_min, raw.j1939.address_range_max);
+        if lo > hi || hi > 253 {
+            return Err(invalid(format!(
+                "[j1939] address_range_min = {lo}, address_range_max = {hi}: need min <= max <= 253"
+            )));
+        }
+        Ok(Config { origin, can: raw.can, dbc, rt: raw.rt, model: raw.model, j1939: raw.j1939, channels })
     }
 }
 

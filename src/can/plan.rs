@@ -176,6 +176,11 @@ pub struct Plan {
     /// Every interface a channel reads or sends on, inputs first, each
     /// once (at most [`MAX_BUSES`]); `run` opens each one once.
     pub buses: Vec<String>,
+    /// `[j1939] address_claim`: one claim per distinct source address of
+    /// the 29-bit outputs; empty when off.
+    pub claims: Vec<PlannedClaim>,
+    /// The range an arbitrary-address-capable NAME may move to.
+    pub claim_range: (u8, u8),
     pub database: Database,
     pub dbc_names: Vec<String>,
     pub config_origin: String,
@@ -263,6 +268,58 @@ fn input_integrity(
         }
     }
     Ok(integrity)
+}
+
+/// One address to claim: its NAME and the buses its frames go out on.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PlannedClaim {
+    pub address: u8,
+    pub name: crate::can::j1939::Name,
+    pub buses: u64,
+}
+
+/// The claims of `[j1939] address_claim`: each distinct source address of
+/// the 29-bit outputs, in channel order, the k-th with `ecu_instance + k`.
+fn plan_claims(cfg: &Config, channels: &[ChannelPlan]) -> Result<Vec<PlannedClaim>, ConfigError> {
+    if !cfg.j1939.address_claim {
+        return Ok(Vec::new());
+    }
+    let mut claims: Vec<PlannedClaim> = Vec::new();
+    for c in channels {
+        let messages = [
+            Some(&c.pressure.0),
+            Some(&c.mechanics.0),
+            c.health.as_ref().map(|h| &h.0),
+            c.link_health.as_ref().map(|h| &h.0),
+        ];
+        for m in messages.into_iter().flatten().filter(|m| m.extended) {
+            let address = (m.id & 0xFF) as u8;
+            if address >= crate::can::j1939::NULL_ADDRESS {
+                return Err(invalid(
+                    cfg,
+                    format!("{}: {} has source address {address}, which cannot be claimed", c.name, m.name),
+                ));
+            }
+            match claims.iter_mut().find(|k| k.address == address) {
+                Some(k) => k.buses |= m.buses,
+                None => {
+                    let k = claims.len() as u8;
+                    let fields = cfg.j1939.fields(k);
+                    fields.check().map_err(|e| {
+                        invalid(
+                            cfg,
+                            format!(
+                                "[j1939] source address {address} (the {}th of the outputs) needs {e}",
+                                k + 1
+                            ),
+                        )
+                    })?;
+                    claims.push(PlannedClaim { address, name: fields.name(), buses: m.buses });
+                }
+            }
+        }
+    }
+    Ok(claims)
 }
 
 /// The most interfaces one configuration may name (a bit set of them
@@ -661,11 +718,14 @@ impl Plan {
             });
         }
         check_loop_guard(cfg, &buses, &channels)?;
+        let claims = plan_claims(cfg, &channels)?;
         let warnings = database.left_out_summary();
         Ok(Plan {
             period_us,
             channels,
             buses,
+            claims,
+            claim_range: (cfg.j1939.address_range_min, cfg.j1939.address_range_max),
             database,
             dbc_names,
             config_origin: cfg.origin.clone(),
@@ -679,7 +739,8 @@ impl Plan {
         self.channels.iter().enumerate().filter(move |(_, c)| c.route.matches(id, extended)).map(|(i, _)| i)
     }
 
-    /// Every ID the plan sends: nothing else is ever written to the bus.
+    /// Every ID the plan sends, besides the address-claim frames (PGN
+    /// 60928, and 59904 never: the daemon only answers requests).
     pub fn output_ids(&self) -> Vec<(u32, bool)> {
         let mut ids = Vec::new();
         for c in &self.channels {
@@ -720,6 +781,18 @@ impl Plan {
             }
             if !reads {
                 let _ = writeln!(o, "  reads   nothing (output only: its receive socket is not opened)");
+            }
+            for k in self.claims.iter().filter(|k| k.buses & (1 << b) != 0) {
+                let _ = writeln!(
+                    o,
+                    "  claims  source address {} (0x{:02X}) with NAME 0x{:016X}{}; its transmit socket \
+                     reads Request (PGN 59904) and Address Claimed (PGN 60928), filters 0x00EA0000/0x03FF0000 \
+                     and 0x00EE0000/0x03FF0000",
+                    k.address,
+                    k.address,
+                    k.name.0,
+                    if (128..=247).contains(&k.address) { ", silent 250 ms after the claim" } else { "" }
+                );
             }
             for c in &self.channels {
                 for m in [

@@ -8,7 +8,7 @@ use std::io;
 use std::time::SystemTime;
 
 use socketcan::tokio::CanSocket;
-use socketcan::{CanFilter, CanFrame, EmbeddedFrame, ExtendedId, Id, SocketOptions, StandardId};
+use socketcan::{CanFilter, CanFrame, EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions, StandardId};
 
 use crate::can::plan::Plan;
 
@@ -105,17 +105,29 @@ pub enum Sent {
     Dropped,
 }
 
-/// A transmit socket on one interface: receives nothing.
+/// A transmit socket on one interface, non-blocking. It receives nothing,
+/// or with `network_management`, only J1939 Request and Address Claimed
+/// frames (for the address claim, [`crate::can::j1939`]).
 pub struct TxSocket {
-    socket: CanSocket,
+    socket: socketcan::CanSocket,
     ifindex: u32,
 }
 
 impl TxSocket {
-    pub fn open(interface: &str) -> io::Result<TxSocket> {
+    pub fn open(interface: &str, network_management: bool) -> io::Result<TxSocket> {
         let ifindex = interface_index(interface).ok_or_else(|| io::Error::from_raw_os_error(libc::ENODEV))?;
-        let socket = CanSocket::open_if(ifindex)?;
-        socket.set_filter_drop_all()?;
+        let socket = socketcan::CanSocket::open_iface(ifindex)?;
+        socket.set_nonblocking(true)?;
+        if network_management {
+            let flags = libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG;
+            let filters: Vec<CanFilter> = crate::can::j1939::nm_filters()
+                .iter()
+                .map(|&(id, mask)| CanFilter::new(id | libc::CAN_EFF_FLAG, mask | flags))
+                .collect();
+            socket.set_filters(&filters)?;
+        } else {
+            socket.set_filter_drop_all()?;
+        }
         Ok(TxSocket { socket, ifindex })
     }
 
@@ -128,7 +140,7 @@ impl TxSocket {
             u16::try_from(id).ok().and_then(StandardId::new).map(Id::Standard)
         };
         let Some(frame) = id.and_then(|id| CanFrame::new(id, payload)) else { return Ok(Sent::Dropped) };
-        match self.socket.try_write_frame(frame) {
+        match self.socket.write_frame(&frame) {
             Ok(()) => Ok(Sent::Sent),
             Err(e) if matches!(e.raw_os_error(), Some(libc::ENOBUFS) | Some(libc::EAGAIN)) => {
                 Ok(Sent::Dropped)
@@ -138,6 +150,24 @@ impl TxSocket {
             // index check notices when the interface is deleted.
             Err(e) if e.raw_os_error() == Some(libc::ENETDOWN) => Ok(Sent::Dropped),
             Err(e) => Err(e),
+        }
+    }
+
+    /// The next 29-bit data frame received, if one is waiting: (ID, payload).
+    pub fn try_receive(&self) -> Option<(u32, [u8; 8], usize)> {
+        loop {
+            match self.socket.read_frame() {
+                Ok(CanFrame::Data(f)) => {
+                    if let Id::Extended(x) = f.id() {
+                        let mut data = [0u8; 8];
+                        let n = f.data().len().min(8);
+                        data[..n].copy_from_slice(&f.data()[..n]);
+                        return Some((x.as_raw(), data, n));
+                    }
+                }
+                Ok(_) => {}
+                Err(_) => return None,
+            }
         }
     }
 

@@ -34,6 +34,7 @@ use std::time::Duration;
 
 use socketcan::CanFrame;
 
+use crate::can::j1939;
 use crate::can::socket::{self, Received, RxSocket, Sent, TxSocket};
 
 use crate::can::log::write_frame;
@@ -127,6 +128,9 @@ pub struct Counters {
     /// Input frames received but pushed out of the handover window before
     /// the loop took them.
     inputs_dropped: AtomicU64,
+    /// Output frames held back by the J1939 address claim: the 250 ms
+    /// after a claim, or an address lost (not dropped by a fault).
+    tx_held: AtomicU64,
     /// Since start, for EPBE_LinkHealth (the fields above are reset when
     /// logged): every output frame not sent, every input frame dropped.
     dropped_frames_total: AtomicU64,
@@ -233,9 +237,10 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                 .spawn(move || -> Result<(), String> {
                     let fail =
                         |e: std::io::Error| format!("{}: cannot write the record: {e}", path.display());
+                    let mut order = RecordOrder::default();
                     loop {
                         let last = done.load(Ordering::Acquire);
-                        write_records(&mut w, &buses, &mut rec_rx, &mut sent_rx).map_err(fail)?;
+                        order.write(&mut w, &buses, &mut rec_rx, &mut sent_rx, last).map_err(fail)?;
                         if last {
                             return w.flush().map_err(fail);
                         }
@@ -255,8 +260,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let io_result: Result<(), CliError> = runtime.block_on(async {
         let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
             .map_err(|e| software("SIGTERM handler", &e))?;
-        let transmit =
-            transmit(&plan.buses, plan.period_us, &mut out_rx, &mut sent_tx, &counters, realtime_offset_ns);
+        let transmit = transmit(&plan, &mut out_rx, &mut sent_tx, &counters, realtime_offset_ns);
         tokio::select! {
             _ = transmit => Ok(()),
             died = supervise_threads(&loop_thread, &rx, writer.as_ref()) => Err(died),
@@ -774,29 +778,157 @@ async fn receive_bus(
     }
 }
 
-/// One output bus of the transmitter: its socket while it has one, and
-/// when to try to open it again.
+/// One output bus of the transmitter: its socket while it has one, when
+/// to try to open it again, and the address claims made on it.
 struct TxBus {
     socket: Option<TxSocket>,
     backoff: Duration,
     retry_at: std::time::Instant,
+    claims: Vec<j1939::Claimer>,
 }
 
-/// The transmit task: every period, sends what the loop produced on each
-/// frame's buses, each through a socket of its own that receives nothing.
-/// A bus that is missing or goes away is reopened with backoff; its
-/// frames are dropped and counted meanwhile, and the other buses go on.
+/// What the transmitter needs beyond its ring.
+struct TxContext<'a> {
+    plan: &'a Plan,
+    counters: &'a Counters,
+    realtime_offset_ns: i128,
+}
+
+impl TxContext<'_> {
+    /// A record of a frame seen or sent at monotonic `t_ns` on `bus`.
+    fn record(
+        &self,
+        sent: &mut Option<rtrb::Producer<Recorded>>,
+        t_ns: u64,
+        bus: usize,
+        id: u32,
+        extended: bool,
+        payload: &[u8],
+    ) {
+        let Some(sent) = sent.as_mut() else { return };
+        let wall = i128::from(t_ns) + self.realtime_offset_ns;
+        let mut data = [0u8; 8];
+        let n = payload.len().min(8);
+        data[..n].copy_from_slice(&payload[..n]);
+        let r =
+            Recorded { t_us: (wall.max(0) / 1000) as u64, bus: bus as u8, id, extended, len: n as u8, data };
+        if sent.push(r).is_err() {
+            self.counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Whether the outputs of source address `from` may move to `to`: no
+    /// other claim holds it and no input route would take them there.
+    fn usable(&self, from: u8, to: u8, others: &[u8]) -> bool {
+        if others.contains(&to) {
+            return false;
+        }
+        let ids: Vec<u32> = self
+            .plan
+            .output_ids()
+            .into_iter()
+            .filter(|(id, ext)| *ext && (*id & 0xFF) as u8 == from)
+            .map(|(id, _)| (id & !0xFF) | u32::from(to))
+            .collect();
+        !ids.iter().any(|&id| self.plan.channels.iter().any(|c| c.route.matches(id, true)))
+    }
+}
+
+/// Starts the claims of bus `b` on a newly opened socket.
+fn start_claims(ctx: &TxContext, b: usize, bus: &mut TxBus, sent: &mut Option<rtrb::Producer<Recorded>>) {
+    let now_ns = rt::clock::now_ns();
+    bus.claims.clear();
+    let Some(socket) = &bus.socket else { return };
+    for k in ctx.plan.claims.iter().filter(|k| k.buses & (1 << b) != 0) {
+        let (claimer, frame) = j1939::Claimer::start(k.name, k.address, ctx.plan.claim_range, now_ns / 1000);
+        send_nm(ctx, socket, b, frame, sent);
+        tracing::info!(
+            interface = ctx.plan.buses[b].as_str(),
+            "J1939: claiming source address {} with NAME 0x{:016X}",
+            k.address,
+            k.name.0
+        );
+        bus.claims.push(claimer);
+    }
+}
+
+fn send_nm(
+    ctx: &TxContext,
+    socket: &TxSocket,
+    b: usize,
+    f: j1939::NmFrame,
+    sent: &mut Option<rtrb::Producer<Recorded>>,
+) {
+    if let Ok(Sent::Sent) = socket.try_send(f.id, true, f.payload()) {
+        ctx.record(sent, rt::clock::now_ns(), b, f.id, true, f.payload());
+    }
+}
+
+/// Reads and answers the network-management frames waiting on bus `b`.
+fn handle_nm(ctx: &TxContext, b: usize, bus: &mut TxBus, sent: &mut Option<rtrb::Producer<Recorded>>) {
+    let Some(socket) = &bus.socket else { return };
+    for _ in 0..64 {
+        let Some((id, data, n)) = socket.try_receive() else { return };
+        let now_ns = rt::clock::now_ns();
+        ctx.record(sent, now_ns, b, id, true, &data[..n]);
+        let Some(nm) = j1939::parse(id, &data[..n]) else { continue };
+        let held: Vec<u8> = bus.claims.iter().filter_map(j1939::Claimer::address).collect();
+        for c in bus.claims.iter_mut() {
+            let configured = c.configured;
+            let others: Vec<u8> = held.iter().copied().filter(|a| Some(*a) != c.address()).collect();
+            let usable = |to: u8| ctx.usable(configured, to, &others);
+            let mut answers = Vec::new();
+            let event = c.on_message(nm, now_ns / 1000, &usable, &mut |f| answers.push(f));
+            for f in answers {
+                send_nm(ctx, socket, b, f, sent);
+            }
+            let interface = ctx.plan.buses[b].as_str();
+            match event {
+                Some(j1939::Event::Lost { address, by }) => {
+                    let line = format!(
+                        "J1939: source address {address} on {interface} taken by NAME 0x{:016X}: Cannot Claim \
+                         Address sent; estimates from it are not transmitted",
+                        by.0
+                    );
+                    tracing::error!("{line}");
+                    let _ = super::notify::status(&line);
+                }
+                Some(j1939::Event::Moved { from, to, by }) => {
+                    let line = format!(
+                        "J1939: source address {from} on {interface} taken by NAME 0x{:016X}; claimed {to} instead",
+                        by.0
+                    );
+                    tracing::warn!("{line}");
+                    let _ = super::notify::status(&line);
+                }
+                None => {}
+            }
+        }
+    }
+}
+
+/// The transmit task: every period, answers the J1939 network management
+/// of each bus and sends what the loop produced on each frame's buses,
+/// each through a socket of its own. A bus that is missing or goes away is
+/// reopened with backoff (and its addresses claimed again); its frames are
+/// dropped and counted meanwhile, and the other buses go on. A frame whose
+/// source address is being claimed (the 250 ms wait) or was lost is held
+/// back and counted, never sent.
 async fn transmit(
-    buses: &[String],
-    period_us: u32,
+    plan: &Plan,
     ring: &mut rtrb::Consumer<TxFrame>,
     sent: &mut Option<rtrb::Producer<Recorded>>,
     counters: &Counters,
     realtime_offset_ns: i128,
 ) {
+    let ctx = TxContext { plan, counters, realtime_offset_ns };
+    let buses = &plan.buses;
+    let period_us = plan.period_us;
     let now = std::time::Instant::now();
-    let mut state: Vec<TxBus> =
-        buses.iter().map(|_| TxBus { socket: None, backoff: BACKOFF_MIN, retry_at: now }).collect();
+    let mut state: Vec<TxBus> = buses
+        .iter()
+        .map(|_| TxBus { socket: None, backoff: BACKOFF_MIN, retry_at: now, claims: Vec::new() })
+        .collect();
     let mut tick = tokio::time::interval(Duration::from_micros(u64::from(period_us)));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut last_report = std::time::Instant::now();
@@ -816,11 +948,13 @@ async fn transmit(
                 bus.retry_at = now + BACKOFF_MIN;
             }
             if bus.socket.is_none() && now >= bus.retry_at {
-                match TxSocket::open(interface) {
+                let claims = plan.claims.iter().any(|k| k.buses & (1 << b) != 0);
+                match TxSocket::open(interface, claims) {
                     Ok(s) => {
                         tracing::info!(interface, "CAN interface open for output");
                         bus.socket = Some(s);
                         bus.backoff = BACKOFF_MIN;
+                        start_claims(&ctx, b, bus, sent);
                     }
                     Err(_) => {
                         bus.retry_at = now + bus.backoff;
@@ -828,7 +962,9 @@ async fn transmit(
                     }
                 }
             }
+            handle_nm(&ctx, b, bus, sent);
         }
+        let now_us = rt::clock::now_ns() / 1000;
         while let Some(TxFrame { frame: f, expires_ns }) = next_fresh(ring, rt::clock::now_ns(), counters) {
             // The time of the tick it was computed for (its expiry less its
             // message's period), as `replay` stamps its outputs.
@@ -842,25 +978,23 @@ async fn transmit(
                     counters.drop_frames(&counters.tx_dropped, 1);
                     continue;
                 };
-                match socket.try_send(f.id, f.extended, f.payload()) {
+                // A claimed source address: the one held now, if it may send.
+                let mut id = f.id;
+                if f.extended
+                    && let Some(c) = bus.claims.iter().find(|c| c.configured == (f.id & 0xFF) as u8)
+                {
+                    match c.sending_address(now_us) {
+                        Some(a) => id = (id & !0xFF) | u32::from(a),
+                        None => {
+                            counters.tx_held.fetch_add(1, Ordering::Relaxed);
+                            continue;
+                        }
+                    }
+                }
+                match socket.try_send(id, f.extended, f.payload()) {
                     Ok(Sent::Sent) => {
                         counters.tx_sent.fetch_add(1, Ordering::Relaxed);
-                        if let Some(sent) = sent.as_mut() {
-                            let wall = i128::from(tick_ns) + realtime_offset_ns;
-                            let mut data = [0u8; 8];
-                            data[..f.payload().len()].copy_from_slice(f.payload());
-                            let r = Recorded {
-                                t_us: (wall.max(0) / 1000) as u64,
-                                bus: b as u8,
-                                id: f.id,
-                                extended: f.extended,
-                                len: f.len,
-                                data,
-                            };
-                            if sent.push(r).is_err() {
-                                counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
-                            }
-                        }
+                        ctx.record(sent, tick_ns, b, id, f.extended, f.payload());
                     }
                     Ok(Sent::Dropped) => counters.drop_frames(&counters.tx_dropped, 1),
                     Err(e) => {
@@ -929,22 +1063,48 @@ fn next_fresh(ring: &mut rtrb::Consumer<TxFrame>, now_ns: u64, counters: &Counte
     None
 }
 
-/// Writes what the loop consumed and the transmitter sent since the last
-/// call, in time order, each under its bus's name.
-fn write_records(
-    w: &mut impl Write,
-    buses: &[String],
-    consumed: &mut rtrb::Consumer<Recorded>,
-    sent: &mut rtrb::Consumer<Recorded>,
-) -> std::io::Result<()> {
-    let mut batch: Vec<Recorded> = std::iter::from_fn(|| consumed.pop().ok()).collect();
-    batch.extend(std::iter::from_fn(|| sent.pop().ok()));
-    batch.sort_by_key(|r| r.t_us);
-    for r in &batch {
-        let bus = buses.get(usize::from(r.bus)).map_or("?", String::as_str);
-        write_frame(w, r.t_us, bus, r.id, r.extended, &r.data[..usize::from(r.len)])?;
+/// The record's order. Inputs are stamped with the tick that used them,
+/// in tick order; frames the transmitter sent or saw are stamped with
+/// their tick or when seen. A replay puts every frame on the tick of its
+/// stamp, so a frame written before an input with an earlier stamp would
+/// move that input to a later tick. The transmitter's frames are
+/// therefore held until the loop has consumed an input at least as late
+/// (the loop's stamps only grow), or for at most a second, and every
+/// batch is written in time order.
+#[derive(Default)]
+struct RecordOrder {
+    pending: Vec<Recorded>,
+    consumed_up_to_us: u64,
+}
+
+impl RecordOrder {
+    fn write(
+        &mut self,
+        w: &mut impl Write,
+        buses: &[String],
+        consumed: &mut rtrb::Consumer<Recorded>,
+        sent: &mut rtrb::Consumer<Recorded>,
+        last: bool,
+    ) -> std::io::Result<()> {
+        let mut batch: Vec<Recorded> = std::iter::from_fn(|| consumed.pop().ok()).collect();
+        if let Some(newest) = batch.iter().map(|r| r.t_us).max() {
+            self.consumed_up_to_us = self.consumed_up_to_us.max(newest);
+        }
+        self.pending.extend(std::iter::from_fn(|| sent.pop().ok()));
+        let wall_us = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_micros() as u64);
+        let due = |r: &Recorded| last || r.t_us <= self.consumed_up_to_us || r.t_us + 1_000_000 <= wall_us;
+        let (now, later): (Vec<Recorded>, Vec<Recorded>) = self.pending.drain(..).partition(due);
+        self.pending = later;
+        batch.extend(now);
+        batch.sort_by_key(|r| r.t_us);
+        for r in &batch {
+            let bus = buses.get(usize::from(r.bus)).map_or("?", String::as_str);
+            write_frame(w, r.t_us, bus, r.id, r.extended, &r.data[..usize::from(r.len)])?;
+        }
+        w.flush()
     }
-    w.flush()
 }
 
 /// Logged every 10 s at most, and at exit: the counters that grew.
@@ -954,6 +1114,13 @@ fn report_counters(c: &Counters) {
     let bus = c.bus_errors.swap(0, Ordering::Relaxed);
     let rec = c.record_ring_full.swap(0, Ordering::Relaxed);
     let stale = c.tx_stale.swap(0, Ordering::Relaxed);
+    let held = c.tx_held.swap(0, Ordering::Relaxed);
+    if held > 0 {
+        tracing::info!(
+            held_frames = held,
+            "output frames held back by the J1939 address claim in the last period"
+        );
+    }
     let lost_in = c.inputs_dropped.swap(0, Ordering::Relaxed);
     if stale + lost_in > 0 {
         tracing::warn!(
