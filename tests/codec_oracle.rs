@@ -10,8 +10,12 @@
 //! where cantools computes in exact integers), encoded payloads byte for byte.
 //!
 //! cantools must be installed (scripts/install-cantools); without it the test
-//! fails, unless EPB_SKIP_CANTOOLS=1. EPB_ORACLE_SEED picks another seed;
-//! EPB_PYTHON another interpreter.
+//! fails, unless EPB_SKIP_CANTOOLS=1. EPB_ORACLE_SEED picks another seed.
+//! The interpreter is $EPB_PYTHON, else .venv/bin/python, else python3
+//! (tests/common/python.rs).
+
+#[path = "common/python.rs"]
+mod python;
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -510,7 +514,7 @@ fn cantools_ready(python: &str) -> Option<()> {
 
 #[test]
 fn random_layouts_decode_and_encode_like_cantools() {
-    let python = std::env::var("EPB_PYTHON").unwrap_or_else(|_| "python3".to_owned());
+    let python = python::python();
     if cantools_ready(&python).is_none() {
         return;
     }

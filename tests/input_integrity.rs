@@ -12,6 +12,9 @@
 //! first that does is used again. Every rejected frame counts in
 //! EPBE_RejectedFrames, makes the status InputInvalid and is never used.
 
+#[path = "common/python.rs"]
+mod python;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -223,7 +226,7 @@ fn integrity_settings_are_checked_at_load_naming_the_key() {
 /// EPBE_Status and EPBE_RejectedFrames of a replay's output, per frame, as
 /// cantools decodes them (tests/oracle/decode_log.py); None without it.
 fn cantools_values(out_log: &Path, message: &str, signal: &str) -> Option<Vec<f64>> {
-    let python = std::env::var("EPB_PYTHON").unwrap_or_else(|_| "python3".to_owned());
+    let python = python::python();
     let ready =
         Command::new(&python).args(["-c", "import cantools"]).output().is_ok_and(|o| o.status.success());
     if !ready {

@@ -15,6 +15,9 @@
 //!   the codec cannot take still pass `check-config` (exit 0) when no
 //!   channel uses those messages.
 
+#[path = "common/python.rs"]
+mod python;
+
 use std::collections::BTreeMap;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -55,7 +58,7 @@ fn real_dbcs() -> Vec<PathBuf> {
 /// The Python that has cantools; None (with a loud SKIPPED) when it is
 /// missing and EPB_SKIP_CANTOOLS=1 allows that.
 fn python_with_cantools() -> Option<String> {
-    let python = std::env::var("EPB_PYTHON").unwrap_or_else(|_| "python3".to_owned());
+    let python = python::python();
     let ok = Command::new(&python)
         .args(["-c", "import cantools"])
         .output()

@@ -16,8 +16,11 @@
 //! 0.5 kPa; stroke within its resolution (0.01 mm), clamp force within 1 N.
 //!
 //! cantools must be installed (scripts/install-cantools); without it the
-//! cantools tests fail, unless EPB_SKIP_CANTOOLS=1. EPB_PYTHON picks another
-//! interpreter.
+//! cantools tests fail, unless EPB_SKIP_CANTOOLS=1. The interpreter is
+//! $EPB_PYTHON, else .venv/bin/python, else python3 (tests/common/python.rs).
+
+#[path = "common/python.rs"]
+mod python;
 
 use std::collections::BTreeMap;
 use std::io::Write as _;
@@ -109,7 +112,7 @@ fn merge(logs: &[&str]) -> String {
 
 /// The interpreter that has cantools, or None when the test is to be skipped.
 fn cantools_python() -> Option<String> {
-    let python = std::env::var("EPB_PYTHON").unwrap_or_else(|_| "python3".to_owned());
+    let python = python::python();
     let ok = Command::new(&python)
         .args(["-c", "import cantools"])
         .output()
