@@ -177,7 +177,14 @@ daemon_alive || fail "c: the daemon died when $V1 went away"
 t_up=$EPOCHREALTIME
 CAP_SETTLE=0.05 cap "$V1" "$c2" || fail "c: candump $V1 (after) did not start"
 p2=$CAP_PID
-wait "$pp" || fail "c: canplayer failed"
+# input for 2.5 s more, however slow the VM was so far (the log is longer)
+sleep 2.5
+if kill -0 "$pp" 2>/dev/null; then
+  kill "$pp"
+  wait "$pp"
+else
+  wait "$pp" || fail "c: canplayer failed"
+fi
 sleep 0.3
 stop_all c "$p0" "$p2"
 meta c_t_del "$t_del"
