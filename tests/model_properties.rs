@@ -133,3 +133,25 @@ fn mass_is_conserved_over_a_full_cycle() {
     let worn = ModelParams { max_stroke_mm: 20.0, hysteresis_kpa: 0.0, ..ModelParams::default() };
     assert_mass_conserved(&worn, &Scenario::by_name("two-step").unwrap().profile());
 }
+
+/// A corner of the ranges that the substep budget cannot resolve (a tiny
+/// dead volume behind a large, short-stroke piston: the chamber's time
+/// constant is tens of microseconds) is refused when loaded, naming what
+/// to change, rather than stepped with too few substeps.
+#[test]
+fn a_parameter_set_too_stiff_for_the_substep_budget_is_refused() {
+    let p = ModelParams {
+        piston_area_cm2: 20.0,
+        max_stroke_mm: 1.0,
+        free_stroke_mm: 0.5,
+        chamber_volume_l: 0.00205,
+        nozzle1_area_mm2: 50.0,
+        nozzle2_area_mm2: 50.0,
+        ..ModelParams::default()
+    };
+    p.validate().expect("each key is within its range");
+    let e = Model::new(&p).expect_err("too stiff");
+    let text = e.to_string();
+    assert!(text.contains("substeps per tick (at most 256)") && text.contains("chamber_volume_l"), "{text}");
+    Model::new(&ModelParams::default()).expect("the defaults are fine");
+}

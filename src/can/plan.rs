@@ -181,6 +181,8 @@ pub struct Plan {
     pub claims: Vec<PlannedClaim>,
     /// The range an arbitrary-address-capable NAME may move to.
     pub claim_range: (u8, u8),
+    /// `[[can.bridges]]`, for `check-config`.
+    pub bridges: Vec<crate::config::Bridge>,
     pub database: Database,
     pub dbc_names: Vec<String>,
     pub config_origin: String,
@@ -726,6 +728,7 @@ impl Plan {
             buses,
             claims,
             claim_range: (cfg.j1939.address_range_min, cfg.j1939.address_range_max),
+            bridges: cfg.can.bridges.clone(),
             database,
             dbc_names,
             config_origin: cfg.origin.clone(),
@@ -764,6 +767,9 @@ impl Plan {
         let _ = writeln!(o, "loop period:   {} us", self.period_us);
         for w in &self.warnings {
             let _ = writeln!(o, "warning:       {w}");
+        }
+        for b in &self.bridges {
+            let _ = writeln!(o, "bridge:        {} -> {} (declared; the loop guard counts it)", b.from, b.to);
         }
         for (b, bus) in self.buses.iter().enumerate() {
             let _ = writeln!(o, "\nbus {bus}");

@@ -6,8 +6,8 @@
 //! # Integration scheme (docs/model.md §7)
 //! The pipe is a small volume between two restrictions. Near pressure
 //! equalisation the restrictions become laminar conductances, and the pipe's
-//! eigenvalue (G₁ + G₂)/C_pipe reaches 10³/s with the defaults and 10⁵/s
-//! and more within the documented range (a 0.5 m pipe with 40 mm² nozzles):
+//! eigenvalue (G₁ + G₂)/C_pipe reaches 10³/s with the defaults and about
+//! 5·10⁴/s within the documented ranges (a 0.5 m pipe with 40 mm² nozzles):
 //! an explicit method at 1 ms would be unstable there, and one made stable
 //! by substeps would cost a hundred times more for some parameter sets
 //! than for others. So the tick uses ROS2, the two-stage linearly implicit
@@ -20,14 +20,18 @@
 //!   of a tick is fixed, whatever the parameters and the input.
 //!
 //! The number of substeps is fixed when the parameters are loaded
-//! ([`substeps_for`]): the fastest large-signal transient is a pipe emptied
-//! through choked nozzles, with time constant τ = C_pipe/((Cd·A₁ + Cd·A₂)·C_ch),
-//! 65 ms with the defaults but 1.4 ms for a 0.5 m pipe between 40 mm²
-//! nozzles, where the pipe falls by 350 kPa in the first millisecond after
-//! a step. Resolving that to 0.5 kPa takes substeps of about τ/128; the
-//! defaults need the minimum of 4. The cost of a tick is therefore fixed for
-//! a configuration, whatever the input, and bounded over the documented
-//! range by [`MAX_SUBSTEPS`]. tests/model_vs_oracle.rs holds the result to
+//! ([`substeps_for`]) from the fastest large-signal transient: a pipe
+//! emptied through choked nozzles, τ = C_pipe/((Cd·A₁ + Cd·A₂)·C_ch), 65 ms
+//! with the defaults but 1.4 ms for a 0.5 m pipe between 40 mm² nozzles
+//! (where the pipe falls by about 130 kPa in the first millisecond after
+//! the full-release step), or the chamber at full stroke through the second
+//! nozzle, (V_max − A_p·x_max)/(γRT)/(Cd·A₂·C_ch), 41 ms with the defaults
+//! and the one that sets the count there. Resolving that to 0.5 kPa takes
+//! substeps of about τ/128; the defaults need the minimum of 4. The cost
+//! of a tick is therefore fixed for a configuration, whatever the input,
+//! and at most [`MAX_SUBSTEPS`]: a parameter set that would need more
+//! (a corner of the ranges, e.g. a tiny dead volume) is refused when
+//! loaded ([`ParamError::TooStiff`]) rather than stepped inaccurately. tests/model_vs_oracle.rs holds the result to
 //! a tight-tolerance integration at every row.
 //! The piston position is advanced after each substep with the play
 //! operator of docs/model.md §5.3; within a substep it is held, and the branch
@@ -66,11 +70,22 @@ pub fn substeps_for(d: &Derived) -> u32 {
 
 /// As [`substeps_for`] for a tick of `tick_s` seconds (docs/model.md §7.4).
 pub fn substeps_for_tick(d: &Derived, tick_s: f64) -> u32 {
+    (substeps_needed(d, tick_s).min(u64::from(MAX_SUBSTEPS)) as u32).max(MIN_SUBSTEPS)
+}
+
+/// The fastest transient's time constant (s): the pipe emptied through
+/// both nozzles, or the chamber at full stroke through the second
+/// (docs/model.md §7.4).
+fn fastest_tau_s(d: &Derived) -> f64 {
     let tau_pipe = d.c_pipe / ((d.k_n1 + d.k_n2) * d.c_ch);
     let c_chamber_min = (d.v_max_m3 - d.area_piston_m2 * d.x_max_m) / (d.gamma * d.rt);
     let tau_chamber = c_chamber_min / (d.k_n2 * d.c_ch);
-    let n = (SUBSTEPS_PER_TAU * tick_s / tau_pipe.min(tau_chamber)).ceil();
-    (n as u32).clamp(MIN_SUBSTEPS, MAX_SUBSTEPS)
+    tau_pipe.min(tau_chamber)
+}
+
+/// The substeps a tick of `tick_s` needs, unclamped.
+fn substeps_needed(d: &Derived, tick_s: f64) -> u64 {
+    (SUBSTEPS_PER_TAU * tick_s / fastest_tau_s(d)).ceil() as u64
 }
 
 /// The length of one tick: 1 ms of model time (docs/model.md §7.1).
@@ -118,7 +133,12 @@ impl Model {
     /// docs/model.md §7.1).
     pub fn with_tick(params: &ModelParams, tick_s: f64) -> Result<Model, ParamError> {
         params.validate()?;
-        let mut m = Model::with_substeps(params, substeps_for_tick(&Derived::new(params), tick_s))?;
+        let d = Derived::new(params);
+        let needed = substeps_needed(&d, tick_s);
+        if needed > u64::from(MAX_SUBSTEPS) {
+            return Err(ParamError::TooStiff { tau_ms: fastest_tau_s(&d) * 1e3, needed, max: MAX_SUBSTEPS });
+        }
+        let mut m = Model::with_substeps(params, substeps_for_tick(&d, tick_s))?;
         m.tick_s = tick_s;
         m.h_s = tick_s / f64::from(m.substeps);
         Ok(m)

@@ -188,6 +188,15 @@ pub enum ParamError {
     Relation { key: &'static str, value: f64, relation: String },
     #[error("unknown model key `{0}`")]
     UnknownKey(String),
+    /// A parameter set whose fastest transient the fixed substep budget
+    /// cannot resolve (docs/model.md §7.4): refused rather than stepped
+    /// with too few substeps, which would be silently inaccurate.
+    #[error(
+        "the parameters make the fastest transient τ = {tau_ms:.3} ms, which needs {needed} substeps per \
+         tick (at most {max}): lengthen or widen the pipe, shrink the nozzles (nozzle1_area_mm2, \
+         nozzle2_area_mm2) or leave more dead volume in the chamber (chamber_volume_l)"
+    )]
+    TooStiff { tau_ms: f64, needed: u64, max: u32 },
     #[error("`{key}`: `{text}` is not a number")]
     NotANumber { key: String, text: String },
 }

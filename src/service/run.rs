@@ -923,6 +923,8 @@ async fn transmit(
 ) {
     let ctx = TxContext { plan, counters, realtime_offset_ns };
     let buses = &plan.buses;
+    let sends_on = plan.channels.iter().fold(0u64, |m, c| m | c.output_buses)
+        | plan.claims.iter().fold(0u64, |m, k| m | k.buses);
     let period_us = plan.period_us;
     let now = std::time::Instant::now();
     let mut state: Vec<TxBus> = buses
@@ -941,6 +943,10 @@ async fn transmit(
             last_check = now;
         }
         for (b, bus) in state.iter_mut().enumerate() {
+            // Only the buses something is sent on.
+            if sends_on & (1 << b) == 0 {
+                continue;
+            }
             let interface = buses[b].as_str();
             if bus.socket.as_ref().is_some_and(|s| check && s.vanished(interface)) {
                 tracing::warn!(interface, "CAN interface lost for output; reopening");
