@@ -209,6 +209,15 @@ impl Claimer {
         (c, address_claimed(address, name))
     }
 
+    /// Starts the 250 ms wait again at `now_us`: called once the claim has
+    /// actually gone out, so that a transmitter delayed between deciding
+    /// and sending cannot shorten the wait on the wire.
+    pub fn claim_sent(&mut self, now_us: u64) {
+        if let ClaimState::Claimed { address, since_us } = self.state {
+            self.state = ClaimState::Claimed { address, since_us: since_us.max(now_us) };
+        }
+    }
+
     /// The address to send with at `now_us`, if it may send now.
     pub fn sending_address(&self, now_us: u64) -> Option<u8> {
         match self.state {

@@ -840,8 +840,10 @@ fn start_claims(ctx: &TxContext, b: usize, bus: &mut TxBus, sent: &mut Option<rt
     bus.claims.clear();
     let Some(socket) = &bus.socket else { return };
     for k in ctx.plan.claims.iter().filter(|k| k.buses & (1 << b) != 0) {
-        let (claimer, frame) = j1939::Claimer::start(k.name, k.address, ctx.plan.claim_range, now_ns / 1000);
+        let (mut claimer, frame) =
+            j1939::Claimer::start(k.name, k.address, ctx.plan.claim_range, now_ns / 1000);
         send_nm(ctx, socket, b, frame, sent);
+        claimer.claim_sent(rt::clock::now_ns() / 1000);
         tracing::info!(
             interface = ctx.plan.buses[b].as_str(),
             "J1939: claiming source address {} with NAME 0x{:016X}",
@@ -881,6 +883,9 @@ fn handle_nm(ctx: &TxContext, b: usize, bus: &mut TxBus, sent: &mut Option<rtrb:
             let event = c.on_message(nm, now_ns / 1000, &usable, &mut |f| answers.push(f));
             for f in answers {
                 send_nm(ctx, socket, b, f, sent);
+            }
+            if matches!(event, Some(j1939::Event::Moved { .. })) {
+                c.claim_sent(rt::clock::now_ns() / 1000);
             }
             let interface = ctx.plan.buses[b].as_str();
             match event {
