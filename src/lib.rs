@@ -6,11 +6,13 @@
 //! - [`can`]: the DBC codec, candump logs, SocketCAN.
 //! - [`rt`]: the realtime loop, clocks and latency statistics.
 //! - [`plot`]: SVG figures (stacked panels on one time axis); a leaf.
+//! - [`cli`]: the command line's definition (parsed in main.rs).
 //! - [`service`]: wires configuration, CAN and the loop into `run`,
 //!   `replay`, `simulate`, `latency` and `calibrate`.
 
 pub mod calibrate;
 pub mod can;
+pub mod cli;
 pub mod config;
 pub mod error;
 pub mod model;
