@@ -10,8 +10,10 @@
 //! share of the log: routing by bus must give each channel exactly what
 //! a daemon reading only that bus would compute.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use epb_estimator::can::codec::Database;
 use epb_estimator::can::synth::{SynthOptions, synth_log};
@@ -31,7 +33,7 @@ fn dbc() -> String {
 }
 
 fn run_in(dir: &Path, args: &[&str]) -> Output {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_epb-estimator"));
+    let mut cmd = common::binary();
     cmd.args(args).current_dir(dir);
     for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("EPB_ESTIMATOR__")) {
         cmd.env_remove(k);

@@ -3,8 +3,10 @@
 //! unreadable; 78 bad configuration or DBC) and one line on stderr that
 //! names the file, the line or key, and the fault. No input makes it panic.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 const OK: i32 = 0;
 const USAGE: i32 = 2;
@@ -25,7 +27,7 @@ fn project_dbc() -> PathBuf {
 
 /// Runs the binary in `dir` without the caller's EPB_ESTIMATOR__ overrides.
 fn run_in(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_epb-estimator"));
+    let mut cmd = common::binary();
     cmd.args(args).current_dir(dir);
     for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("EPB_ESTIMATOR__")) {
         cmd.env_remove(k);
@@ -359,7 +361,7 @@ fn broken_pipes_end_quietly_and_missing_folders_are_made() {
         vec!["replay", "-o", "-"],
         vec!["replay", "--csv", "-"],
     ] {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_epb-estimator"))
+        let mut child = common::binary()
             .args(&args)
             .current_dir(d)
             .stdout(Stdio::piped())

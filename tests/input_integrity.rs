@@ -12,6 +12,8 @@
 //! first that does is used again. Every rejected frame counts in
 //! EPBE_RejectedFrames, makes the status InputInvalid and is never used.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -280,7 +282,7 @@ fn replay_of_corrupted_input_reports_input_invalid_and_counts_rejects() {
     let input = dir.path().join("in.log");
     let output = dir.path().join("out.log");
     std::fs::write(&input, log).expect("write log");
-    let status = Command::new(env!("CARGO_BIN_EXE_epb-estimator"))
+    let status = common::binary()
         .arg("replay")
         .arg(&input)
         .arg("-o")

@@ -10,9 +10,11 @@
 //! whatever the engine does with the input; the counts are checked exactly,
 //! through the library and in the printed summary.
 
+mod common;
+
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 use epb_estimator::can::codec::Database;
 use epb_estimator::can::log::{LineCounts, LogReader, write_frame};
@@ -75,7 +77,7 @@ fn altered(line: &str) -> String {
 
 /// Runs the binary in `dir` without the caller's EPB_ESTIMATOR__ overrides.
 fn run_in(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Output {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_epb-estimator"));
+    let mut cmd = common::binary();
     cmd.args(args).current_dir(dir);
     for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("EPB_ESTIMATOR__")) {
         cmd.env_remove(k);
@@ -596,7 +598,7 @@ fn a_log_on_standard_input() {
     let base = base_log();
     write(d, "base.log", &base);
     let (plain, _) = replay_file(d, "base.log", &[]);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_epb-estimator"))
+    let mut child = common::binary()
         .args(["replay", "-", "-o", "stdin.out"])
         .current_dir(d)
         .env_remove("EPB_ESTIMATOR__CAN__INTERFACE")

@@ -2,12 +2,14 @@
 //! plot into folders that do not exist yet (made, like `mkdir -p`), and a
 //! plot that cannot be written (exit 74, one line naming the file).
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
 /// Runs the binary without the caller's EPB_ESTIMATOR__ overrides.
 fn run(args: &[&str]) -> Output {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_epb-estimator"));
+    let mut cmd = common::binary();
     cmd.args(args);
     for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("EPB_ESTIMATOR__")) {
         cmd.env_remove(k);

@@ -15,6 +15,8 @@
 //!   the codec cannot take still pass `check-config` (exit 0) when no
 //!   channel uses those messages.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -399,7 +401,7 @@ fn multiplexed_input_is_taken_only_from_frames_that_select_it() {
 
 /// Runs the binary; returns (status, stdout, stderr).
 fn run(args: &[&str]) -> (Option<i32>, String, String) {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_epb-estimator"));
+    let mut cmd = common::binary();
     cmd.args(args);
     for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("EPB_ESTIMATOR__")) {
         cmd.env_remove(k);

@@ -19,6 +19,8 @@
 //! cantools tests fail, unless EPB_SKIP_CANTOOLS=1. EPB_PYTHON picks another
 //! interpreter.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -765,7 +767,7 @@ fn the_same_input_gives_the_same_output_byte_for_byte() {
     assert_eq!(first, second);
 
     let run = || {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_epb-estimator"));
+        let mut cmd = common::binary();
         cmd.args(["replay", "-o", "-"]);
         for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("EPB_ESTIMATOR__")) {
             cmd.env_remove(k);

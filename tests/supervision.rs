@@ -12,8 +12,10 @@
 //! This host has no AF_CAN: `run` keeps retrying to open the interface
 //! while its loop runs, which is all these tests need.
 
+mod common;
+
 use std::io::Write as _;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 /// The longest the test waits for the daemon to exit: a guard against a
@@ -47,7 +49,7 @@ fn run_with_fault(fault: &str) -> (Option<i32>, String, Duration) {
     )
     .expect("write config");
     let start = Instant::now();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_epb-estimator"))
+    let mut child = common::binary()
         .args(["run", "--config"])
         .arg(&cfg)
         .env("EPB_ESTIMATOR_FAULT", fault)
