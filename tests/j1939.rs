@@ -6,13 +6,15 @@
 //! cansend's crafted frames is the qemu harness's case 19-address-claim.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
+
+mod common;
 
 fn check(dir: &Path, body: &str) -> Output {
     let dbc = Path::new(env!("CARGO_MANIFEST_DIR")).join("dbc/epb-estimator.dbc");
     let cfg = dir.join("c.toml");
     std::fs::write(&cfg, format!("[can]\ndbc = [\"{}\"]\n{body}", dbc.display())).unwrap();
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_epb-estimator"));
+    let mut cmd = common::binary();
     cmd.args(["check-config", "--config", cfg.to_str().unwrap()]);
     for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("EPB_ESTIMATOR__")) {
         cmd.env_remove(k);

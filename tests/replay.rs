@@ -22,6 +22,8 @@
 #[path = "common/python.rs"]
 mod python;
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -768,7 +770,7 @@ fn the_same_input_gives_the_same_output_byte_for_byte() {
     assert_eq!(first, second);
 
     let run = || {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_epb-estimator"));
+        let mut cmd = common::binary();
         cmd.args(["replay", "-o", "-"]);
         for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("EPB_ESTIMATOR__")) {
             cmd.env_remove(k);
