@@ -50,7 +50,7 @@ impl ConfigError {
     }
 
     /// What is wrong, without the file's name.
-    fn reason(&self) -> String {
+    pub fn reason(&self) -> String {
         match self {
             ConfigError::Environment { reason, .. }
             | ConfigError::Unreadable { reason, .. }
@@ -407,6 +407,18 @@ impl Config {
         path: Option<&Path>,
         env: impl IntoIterator<Item = (String, String)>,
     ) -> Result<Config, ConfigError> {
+        Config::load_checked(path, env, &|_| Ok(()))
+    }
+
+    /// As [`Config::load_with_env`], with `check` (compiling the plan, say)
+    /// counted as part of loading: when the file alone passes and an
+    /// environment override makes it fail, in `check` too, the error names
+    /// the override (or the set of them that fails only together).
+    pub fn load_checked(
+        path: Option<&Path>,
+        env: impl IntoIterator<Item = (String, String)>,
+        check: &dyn Fn(&Config) -> Result<(), ConfigError>,
+    ) -> Result<Config, ConfigError> {
         let (origin, text, base) = match path {
             Some(p) => {
                 let text = std::fs::read_to_string(p).map_err(|e| ConfigError::Unreadable {
@@ -419,20 +431,30 @@ impl Config {
             None => (BUNDLED_CONFIG_NAME.to_string(), BUNDLED_CONFIG.to_string(), None),
         };
         let env: Vec<(String, String)> = env.into_iter().filter(|(k, _)| k.starts_with(ENV_PREFIX)).collect();
-        let build = |env: &[(String, String)]| Config::build(&origin, &text, base.clone(), env);
+        let build = |env: &[(String, String)]| -> Result<Config, ConfigError> {
+            let c = Config::build(&origin, &text, base.clone(), env)?;
+            check(&c)?;
+            Ok(c)
+        };
+        // As typed, on one line whatever the value holds.
+        let named = |vars: &[(String, String)]| -> String {
+            let v: Vec<String> = vars.iter().map(|(k, v)| format!("{k}={}", v.escape_debug())).collect();
+            v.join(", ")
+        };
         match build(&env) {
             Err(e) if !env.is_empty() && !e.is_unreadable() && build(&[]).is_ok() => {
                 // The file alone is fine: blame the override that breaks it,
-                // by its own name, as the user typed it.
+                // by its own name, as the user typed it; when none does
+                // alone, the set of them.
                 for var in &env {
                     if let Err(alone) = build(std::slice::from_ref(var)) {
                         return Err(ConfigError::Environment {
-                            var: format!("{}={}", var.0, var.1),
+                            var: named(std::slice::from_ref(var)),
                             reason: alone.reason(),
                         });
                     }
                 }
-                Err(e)
+                Err(ConfigError::Environment { var: named(&env), reason: e.reason() })
             }
             result => result,
         }

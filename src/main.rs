@@ -41,7 +41,17 @@ fn main() -> ExitCode {
         // A broken pipe on standard output: the reader has what it wanted.
         Err(e) if e.is_quiet() => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("epb-estimator: {e}");
+            // One line, whatever a file or value put into the message.
+            let line: String = e
+                .message
+                .chars()
+                .flat_map(|c| {
+                    let escaped: Vec<char> =
+                        if c.is_control() { c.escape_debug().collect() } else { vec![c] };
+                    escaped
+                })
+                .collect();
+            eprintln!("epb-estimator: {line}");
             ExitCode::from(e.status as u8)
         }
     }

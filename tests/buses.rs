@@ -152,10 +152,12 @@ fn a_two_bus_replay_gives_each_channel_its_own_bus() {
     assert_eq!(a, frames(&alone0, "can0", &ids), "a on can1: the estimates of can0's input alone");
     assert_eq!(b, frames(&alone1, "can0", &ids), "b on can0: the estimates of can1's input alone");
     assert_ne!(a, b, "the two buses carried different inputs");
-    // The health message both share is sent once, by a, on both buses.
-    let health = |iface| frames(&out, iface, &["18FF3280"]).len();
-    assert!(health("can0") >= 3 && health("can0") == health("can1"), "{} {}", health("can0"), health("can1"));
-
+    // EPBE_Health: the two channels' buses are apart, so each sends its
+    // own (the same ID on separate buses), with its own input's figures.
+    let health = ["18FF3280"];
+    assert!(frames(&out, "can1", &health).len() >= 3);
+    assert_eq!(frames(&out, "can1", &health), frames(&alone0, "can0", &health), "a's health on can1");
+    assert_eq!(frames(&out, "can0", &health), frames(&alone1, "can0", &health), "b's health on can0");
     // The same log recorded under other names, read with --map.
     let renamed = std::fs::read_to_string(d.join("two.log"))
         .unwrap()

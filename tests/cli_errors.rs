@@ -336,6 +336,30 @@ fn environment_overrides_are_named_in_their_errors() {
         let line = String::from_utf8_lossy(&out.stderr);
         assert!(!line.contains("<bundled>") && !line.contains("expected one of"), "{key}: {line}");
     }
+    // Refused only when the plan is compiled (the model too stiff for a
+    // 100 ms tick): still the override's fault.
+    let out = run_in(d, &["check-config"], &[("EPB_ESTIMATOR__RT__PERIOD_US", "100000")]);
+    expect(
+        &out,
+        CONFIG,
+        &["environment EPB_ESTIMATOR__RT__PERIOD_US=100000", "substeps per tick"],
+        "plan stage",
+    );
+    // Two that fail only together are named together; a value with a
+    // newline stays on one line.
+    let both = [
+        ("EPB_ESTIMATOR__J1939__ADDRESS_RANGE_MIN", "200"),
+        ("EPB_ESTIMATOR__J1939__ADDRESS_RANGE_MAX", "150"),
+    ];
+    let out = run_in(d, &["check-config"], &both);
+    expect(
+        &out,
+        CONFIG,
+        &["EPB_ESTIMATOR__J1939__ADDRESS_RANGE_MIN=200", "EPB_ESTIMATOR__J1939__ADDRESS_RANGE_MAX=150"],
+        "a pair",
+    );
+    let out = run_in(d, &["check-config"], &[("EPB_ESTIMATOR__CAN__INTERFACE", "a\nb")]);
+    expect(&out, CONFIG, &["EPB_ESTIMATOR__CAN__INTERFACE=a\\nb"], "newline");
     // A mistyped key in a file: the file and the near key, not the list.
     let cfg = write_config(d, "typo.toml", None, "[model]\npipe_lenght_m = 6\n");
     let out = run_in(d, &["check-config", "--config", cfg.to_str().unwrap()], &[]);

@@ -194,25 +194,45 @@ pub struct Claimer {
     range: (u8, u8),
     /// Addresses other NAMEs claimed on this bus, seen so far.
     taken: [bool; 256],
+    /// A claim that has not gone out yet (the kernel refused it: the
+    /// interface down, its queue full): nothing is sent from the address
+    /// until it has, and it is retried every period.
+    unsent: Option<NmFrame>,
 }
 
 impl Claimer {
-    /// Starts claiming `address` at `now_us`; returns the claim to send.
-    pub fn start(name: Name, address: u8, range: (u8, u8), now_us: u64) -> (Claimer, NmFrame) {
-        let c = Claimer {
+    /// Starts claiming `address` at `now_us`; its claim is
+    /// [`Claimer::pending_claim`] until [`Claimer::claim_sent`].
+    pub fn start(name: Name, address: u8, range: (u8, u8), now_us: u64) -> Claimer {
+        Claimer {
             name,
             configured: address,
             state: ClaimState::Claimed { address, since_us: now_us },
             range,
             taken: [false; 256],
-        };
-        (c, address_claimed(address, name))
+            unsent: Some(address_claimed(address, name)),
+        }
     }
 
-    /// Starts the 250 ms wait again at `now_us`: called once the claim has
-    /// actually gone out, so that a transmitter delayed between deciding
-    /// and sending cannot shorten the wait on the wire.
+    /// The bus came back (reopened): claim the address held again, with
+    /// its wait; a lost address stays lost (the node that took it still
+    /// has it).
+    pub fn reclaim(&mut self) {
+        if let Some(address) = self.address() {
+            self.unsent = Some(address_claimed(address, self.name));
+        }
+    }
+
+    /// The claim still to send, if any.
+    pub fn pending_claim(&self) -> Option<NmFrame> {
+        self.unsent
+    }
+
+    /// The pending claim went out at `now_us`: the 250 ms wait runs from
+    /// here, so that a transmitter delayed between deciding and sending
+    /// cannot shorten it on the wire.
     pub fn claim_sent(&mut self, now_us: u64) {
+        self.unsent = None;
         if let ClaimState::Claimed { address, since_us } = self.state {
             self.state = ClaimState::Claimed { address, since_us: since_us.max(now_us) };
         }
@@ -220,6 +240,9 @@ impl Claimer {
 
     /// The address to send with at `now_us`, if it may send now.
     pub fn sending_address(&self, now_us: u64) -> Option<u8> {
+        if self.unsent.is_some() {
+            return None;
+        }
         match self.state {
             ClaimState::Claimed { address, since_us } => {
                 let wait = (128..=247).contains(&address) && now_us < since_us + CLAIM_WAIT_US;
@@ -278,10 +301,11 @@ impl Claimer {
                     && let Some(next) = self.free_address(address, usable)
                 {
                     self.state = ClaimState::Claimed { address: next, since_us: now_us };
-                    send(address_claimed(next, self.name));
+                    self.unsent = Some(address_claimed(next, self.name));
                     return Some(Event::Moved { from: address, to: next, by: name });
                 }
                 self.state = ClaimState::Lost;
+                self.unsent = None;
                 send(address_claimed(NULL_ADDRESS, self.name));
                 Some(Event::Lost { address, by: name })
             }
@@ -354,11 +378,22 @@ mod tests {
 
     #[test]
     fn the_claim_waits_250_ms_in_128_to_247_only() {
-        let (c, claim) = Claimer::start(fields().name(), 0x80, (128, 247), 1_000_000);
+        let mut c = Claimer::start(fields().name(), 0x80, (128, 247), 1_000_000);
+        let claim = c.pending_claim().expect("a claim to send");
         assert_eq!(claim.id & 0xFF, 0x80);
+        // Not sent yet (the interface is down, say): nothing goes out.
+        assert_eq!(c.sending_address(5_000_000), None);
+        c.claim_sent(1_000_000);
+        assert_eq!(c.pending_claim(), None);
         assert_eq!(c.sending_address(1_000_000 + 249_999), None);
         assert_eq!(c.sending_address(1_000_000 + 250_000), Some(0x80));
-        let (c, _) = Claimer::start(fields().name(), 0x20, (128, 247), 1_000_000);
+        // Reopened: claimed again, and silent again until it is sent.
+        c.reclaim();
+        assert_eq!(c.sending_address(2_000_000), None);
+        c.claim_sent(2_000_000);
+        assert_eq!(c.sending_address(2_250_000), Some(0x80));
+        let mut c = Claimer::start(fields().name(), 0x20, (128, 247), 1_000_000);
+        c.claim_sent(1_000_000);
         assert_eq!(c.sending_address(1_000_000), Some(0x20));
     }
 
@@ -366,7 +401,8 @@ mod tests {
     fn contention_follows_the_names() {
         let ours = fields().name();
         let any = |_: u8| true;
-        let (mut c, _) = Claimer::start(ours, 0x80, (128, 247), 0);
+        let mut c = Claimer::start(ours, 0x80, (128, 247), 0);
+        c.claim_sent(0);
         let mut sent = Vec::new();
         // A higher NAME: we claim again and keep the address.
         let higher = Name(ours.0 + 1);
@@ -389,6 +425,8 @@ mod tests {
         assert_eq!(e, Some(Event::Lost { address: 0x80, by: lower }));
         assert_eq!(sent, vec![address_claimed(NULL_ADDRESS, ours)]);
         assert_eq!(c.sending_address(1_000_000), None);
+        c.reclaim();
+        assert_eq!(c.pending_claim(), None, "a lost address is not claimed again on reopen");
         // A request is then answered with Cannot Claim.
         sent.clear();
         c.on_message(
@@ -405,7 +443,8 @@ mod tests {
         let mut f = fields();
         f.arbitrary_address_capable = true;
         let ours = f.name();
-        let (mut c, _) = Claimer::start(ours, 0x80, (0x80, 0x83), 0);
+        let mut c = Claimer::start(ours, 0x80, (0x80, 0x83), 0);
+        c.claim_sent(0);
         let mut sent = Vec::new();
         let other = Name(1);
         // 0x81 is claimed by someone else; 0x82 is refused by the plan.
@@ -413,7 +452,9 @@ mod tests {
         let usable = |a: u8| a != 0x82;
         let e = c.on_message(Nm::Claimed { source: 0x80, name: other }, 1000, &usable, &mut |f| sent.push(f));
         assert_eq!(e, Some(Event::Moved { from: 0x80, to: 0x83, by: other }));
-        assert_eq!(sent.last(), Some(&address_claimed(0x83, ours)));
-        assert_eq!(c.sending_address(1000 + 250_000), Some(0x83));
+        assert_eq!(c.pending_claim(), Some(address_claimed(0x83, ours)));
+        assert_eq!(c.sending_address(1000 + 250_000), None, "not before its claim is out");
+        c.claim_sent(2000);
+        assert_eq!(c.sending_address(2000 + 250_000), Some(0x83));
     }
 }

@@ -633,8 +633,15 @@ impl Plan {
             let health_out = output("health_message", &s.health_message, s.health_period_ms)?;
             // A health message shared by several channels is sent once, by
             // the first, on all their buses.
-            let owner =
-                channels.iter_mut().find_map(|c| c.health.as_mut().filter(|h| h.0.id == health_out.id));
+            // Shared only where the buses meet: on buses apart, each channel
+            // sends its own (the same ID is fine there), so that no bus
+            // carries the health of a channel that reads another.
+            let mine = reached(cfg, &buses, output_buses);
+            let owner = channels.iter_mut().find_map(|c| {
+                c.health
+                    .as_mut()
+                    .filter(|h| h.0.id == health_out.id && reached(cfg, &buses, h.0.buses) & mine != 0)
+            });
             let shared = owner.is_some();
             if let Some(h) = owner {
                 h.0.buses |= output_buses;

@@ -10,7 +10,6 @@ use crate::calibrate::{self, Manoeuvre, ResidualReport, RunningStats};
 use crate::can::codec::{SignalPlan, j1939_pgn};
 use crate::can::log::{LogFrame, LogReader};
 use crate::can::plan::Plan;
-use crate::config::Config;
 use crate::error::CliError;
 use crate::service::engine::Engine;
 use crate::service::replay::{Interfaces, LogOptions, Observer, open_input, replay_log};
@@ -199,9 +198,7 @@ fn spinner() -> Option<indicatif::ProgressBar> {
 }
 
 pub fn run(args: &CalibrateArgs) -> Result<(), CliError> {
-    let mut config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
-    config.override_interface(args.log.interface.as_deref()).map_err(super::config_error)?;
-    let plan = super::compile_plan(&config)?;
+    let (_, plan) = super::load_plan(args.config.as_deref(), args.log.interface.as_deref())?;
     if args.logs.is_empty() {
         return Err(CliError::usage("calibrate: give at least one LOG"));
     }

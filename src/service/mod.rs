@@ -40,6 +40,35 @@ pub fn progress_bar(len: u64, name: &str) -> Option<indicatif::ProgressBar> {
     Some(bar)
 }
 
+/// Loads the configuration (with `--interface` applied, if given) and
+/// compiles its plan, so that an environment override that only the plan
+/// refuses (a period that makes the model too stiff, an interface that
+/// trips the loop guard) is still named as the override.
+pub fn load_plan(
+    path: Option<&std::path::Path>,
+    interface: Option<&str>,
+) -> Result<(crate::config::Config, crate::can::plan::Plan), CliError> {
+    let config = load_config(path, interface)?;
+    let plan = compile_plan(&config)?;
+    Ok((config, plan))
+}
+
+/// The configuration of [`load_plan`], checked by compiling its plan.
+pub fn load_config(
+    path: Option<&std::path::Path>,
+    interface: Option<&str>,
+) -> Result<crate::config::Config, CliError> {
+    let check = |c: &crate::config::Config| -> Result<(), ConfigError> {
+        let mut c = c.clone();
+        c.override_interface(interface)?;
+        crate::can::plan::Plan::compile(&c).map(drop)
+    };
+    let mut config =
+        crate::config::Config::load_checked(path, std::env::vars(), &check).map_err(config_error)?;
+    config.override_interface(interface).map_err(config_error)?;
+    Ok(config)
+}
+
 /// Compiles the CAN plan of a command-line tool and warns on standard
 /// error about what was left out of the DBC files (one line per kind).
 pub fn compile_plan(config: &crate::config::Config) -> Result<crate::can::plan::Plan, CliError> {
@@ -52,8 +81,7 @@ pub fn compile_plan(config: &crate::config::Config) -> Result<crate::can::plan::
 
 /// `check-config`: loads the configuration and DBC and prints the plan.
 pub fn check_config(path: Option<&std::path::Path>) -> Result<(), CliError> {
-    let config = crate::config::Config::load(path).map_err(config_error)?;
-    let plan = compile_plan(&config)?;
+    let (_, plan) = load_plan(path, None)?;
     crate::error::print(&plan.describe())
 }
 

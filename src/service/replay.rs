@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 
 use crate::can::log::{LineCounts, LogFrame, LogInput, LogReader, MAX_INTERFACES, open_log, write_frame};
 use crate::can::plan::Plan;
-use crate::config::{Config, valid_interface_name};
+use crate::config::valid_interface_name;
 use crate::error::CliError;
 use crate::plot::Decimator;
 use crate::service::engine::{Engine, LoopHealth, Offered, OutFrame, Status};
@@ -325,6 +325,7 @@ pub fn replay_log<R: BufRead>(
     // Input frames on the other interfaces, by the reader's index (the
     // last slot for names past its table).
     let mut elsewhere: Vec<u64> = Vec::new();
+    let mut hint_bus: Option<usize> = None;
     while let Some(frame) = reader.next_frame()? {
         summary.frames_in += 1;
         if reader.interfaces().len() != known {
@@ -350,7 +351,10 @@ pub fn replay_log<R: BufRead>(
         if on & interfaces.inputs == 0 {
             // Not an interface any channel reads: an input frame here is
             // counted, for the summary and the --map hint.
-            if plan.routes(frame.id, frame.extended).next().is_some() {
+            if let Some(ch) = plan.routes(frame.id, frame.extended).next() {
+                // The --map hint names the input bus of the channel whose
+                // input was found elsewhere first.
+                hint_bus.get_or_insert(plan.channels[ch].input_bus);
                 let slot = usize::from(frame.iface).min(MAX_INTERFACES);
                 if elsewhere.len() <= slot {
                     elsewhere.resize(slot + 1, 0);
@@ -417,7 +421,8 @@ pub fn replay_log<R: BufRead>(
         .collect();
     let Some(start) = t0 else {
         let appears = bus_of.iter().any(|m| m & interfaces.inputs != 0);
-        return Err(no_input_error(&summary, interfaces, engine.plan(), appears));
+        let bus = hint_bus.unwrap_or(engine.plan().channels[0].input_bus);
+        return Err(no_input_error(&summary, interfaces, engine.plan(), appears, bus));
     };
     // The tick of the last frame is stepped too, so its outputs are sent.
     step(&mut engine, start, period_us, devices, out, observer, &mut summary, &mut write_error);
@@ -433,7 +438,13 @@ pub fn replay_log<R: BufRead>(
 
 /// The end of a log that gave no input: say where the input frames were,
 /// if anywhere, and the `--map` that would read them.
-fn no_input_error(summary: &ReplaySummary, interfaces: &Interfaces, plan: &Plan, appears: bool) -> CliError {
+fn no_input_error(
+    summary: &ReplaySummary,
+    interfaces: &Interfaces,
+    plan: &Plan,
+    appears: bool,
+    hint_bus: usize,
+) -> CliError {
     let name = &summary.name;
     let mut others = summary.other_interface_inputs.clone();
     if others.is_empty() {
@@ -449,8 +460,7 @@ fn no_input_error(summary: &ReplaySummary, interfaces: &Interfaces, plan: &Plan,
         .collect();
     let more = if others.len() > 8 { format!(" and {} more", others.len() - 8) } else { String::new() };
     let where_ = if appears { "has no input frame" } else { "does not appear in the log" };
-    // The hint names the input bus of the first channel.
-    let first_input = &interfaces.buses[plan.channels[0].input_bus];
+    let first_input = &interfaces.buses[hint_bus];
     CliError::data(format!(
         "{name}: {} {where_}, but input frames ({}) were logged on {}{more}: \
          --map {}={} reads them as {}",
@@ -600,9 +610,7 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
              --measured MESSAGE.SIGNAL (residuals); `-` is standard output",
         ));
     }
-    let mut config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
-    config.override_interface(args.log.interface.as_deref()).map_err(super::config_error)?;
-    let plan = super::compile_plan(&config)?;
+    let (_, plan) = super::load_plan(args.config.as_deref(), args.log.interface.as_deref())?;
     let interfaces = Interfaces::resolve(&plan, &args.log)?;
     if args.measured.is_some() && args.input.is_none() {
         return Err(CliError::usage("replay --measured needs an INPUT log that carries the measured signal"));

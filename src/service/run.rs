@@ -39,7 +39,6 @@ use crate::can::socket::{self, Received, RxSocket, Sent, TxSocket};
 
 use crate::can::log::write_frame;
 use crate::can::plan::Plan;
-use crate::config::Config;
 use crate::error::CliError;
 use crate::rt::{self, LoopShared};
 use crate::service::engine::{Engine, LoopHealth, OutFrame};
@@ -161,8 +160,7 @@ const OUT_RING: usize = 1024;
 const RECORD_RING: usize = 8192;
 
 pub fn run(args: &RunArgs) -> Result<(), CliError> {
-    let mut config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
-    config.override_interface(args.interface.as_deref()).map_err(super::config_error)?;
+    let config = super::load_config(args.config.as_deref(), args.interface.as_deref())?;
     let plan = Plan::compile(&config).map_err(super::config_error)?;
     for w in &plan.warnings {
         tracing::warn!("{w}");
@@ -237,7 +235,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
                 .spawn(move || -> Result<(), String> {
                     let fail =
                         |e: std::io::Error| format!("{}: cannot write the record: {e}", path.display());
-                    let mut order = RecordOrder::default();
+                    let mut order = RecordOrder { realtime_offset_ns, ..RecordOrder::default() };
                     loop {
                         let last = done.load(Ordering::Acquire);
                         order.write(&mut w, &buses, &mut rec_rx, &mut sent_rx, last).map_err(fail)?;
@@ -834,36 +832,56 @@ impl TxContext<'_> {
     }
 }
 
-/// Starts the claims of bus `b` on a newly opened socket.
-fn start_claims(ctx: &TxContext, b: usize, bus: &mut TxBus, sent: &mut Option<rtrb::Producer<Recorded>>) {
-    let now_ns = rt::clock::now_ns();
-    bus.claims.clear();
-    let Some(socket) = &bus.socket else { return };
+/// The claims of bus `b` on a newly opened socket: made at the first
+/// opening; after a reopen the addresses held are claimed again (a lost
+/// one stays lost).
+fn start_claims(ctx: &TxContext, b: usize, bus: &mut TxBus) {
+    if !bus.claims.is_empty() {
+        bus.claims.iter_mut().for_each(j1939::Claimer::reclaim);
+        return;
+    }
+    let now_us = rt::clock::now_ns() / 1000;
     for k in ctx.plan.claims.iter().filter(|k| k.buses & (1 << b) != 0) {
-        let (mut claimer, frame) =
-            j1939::Claimer::start(k.name, k.address, ctx.plan.claim_range, now_ns / 1000);
-        send_nm(ctx, socket, b, frame, sent);
-        claimer.claim_sent(rt::clock::now_ns() / 1000);
         tracing::info!(
             interface = ctx.plan.buses[b].as_str(),
             "J1939: claiming source address {} with NAME 0x{:016X}",
             k.address,
             k.name.0
         );
-        bus.claims.push(claimer);
+        bus.claims.push(j1939::Claimer::start(k.name, k.address, ctx.plan.claim_range, now_us));
     }
 }
 
+/// Sends the claims not yet out; each one's wait starts when it is.
+fn send_pending_claims(
+    ctx: &TxContext,
+    b: usize,
+    bus: &mut TxBus,
+    sent: &mut Option<rtrb::Producer<Recorded>>,
+) {
+    let Some(socket) = &bus.socket else { return };
+    for c in bus.claims.iter_mut() {
+        if let Some(f) = c.pending_claim()
+            && send_nm(ctx, socket, b, f, sent)
+        {
+            c.claim_sent(rt::clock::now_ns() / 1000);
+        }
+    }
+}
+
+/// Sends a network-management frame; whether it went out.
 fn send_nm(
     ctx: &TxContext,
     socket: &TxSocket,
     b: usize,
     f: j1939::NmFrame,
     sent: &mut Option<rtrb::Producer<Recorded>>,
-) {
+) -> bool {
     if let Ok(Sent::Sent) = socket.try_send(f.id, true, f.payload()) {
         ctx.record(sent, rt::clock::now_ns(), b, f.id, true, f.payload());
+        return true;
     }
+    false
 }
 
 /// Reads and answers the network-management frames waiting on bus `b`.
@@ -883,9 +901,6 @@ fn handle_nm(ctx: &TxContext, b: usize, bus: &mut TxBus, sent: &mut Option<rtrb:
             let event = c.on_message(nm, now_ns / 1000, &usable, &mut |f| answers.push(f));
             for f in answers {
                 send_nm(ctx, socket, b, f, sent);
-            }
-            if matches!(event, Some(j1939::Event::Moved { .. })) {
-                c.claim_sent(rt::clock::now_ns() / 1000);
             }
             let interface = ctx.plan.buses[b].as_str();
             match event {
@@ -965,7 +980,7 @@ async fn transmit(
                         tracing::info!(interface, "CAN interface open for output");
                         bus.socket = Some(s);
                         bus.backoff = BACKOFF_MIN;
-                        start_claims(&ctx, b, bus, sent);
+                        start_claims(&ctx, b, bus);
                     }
                     Err(_) => {
                         bus.retry_at = now + bus.backoff;
@@ -974,6 +989,7 @@ async fn transmit(
                 }
             }
             handle_nm(&ctx, b, bus, sent);
+            send_pending_claims(&ctx, b, bus, sent);
         }
         let now_us = rt::clock::now_ns() / 1000;
         while let Some(TxFrame { frame: f, expires_ns }) = next_fresh(ring, rt::clock::now_ns(), counters) {
@@ -1086,6 +1102,10 @@ fn next_fresh(ring: &mut rtrb::Consumer<TxFrame>, now_ns: u64, counters: &Counte
 struct RecordOrder {
     pending: Vec<Recorded>,
     consumed_up_to_us: u64,
+    /// CLOCK_REALTIME − CLOCK_MONOTONIC at start, as the stamps use: the
+    /// fallback's "now" is the monotonic clock on that scale, so a wall
+    /// clock stepped meanwhile changes nothing.
+    realtime_offset_ns: i128,
 }
 
 impl RecordOrder {
@@ -1097,14 +1117,15 @@ impl RecordOrder {
         sent: &mut rtrb::Consumer<Recorded>,
         last: bool,
     ) -> std::io::Result<()> {
+        // The transmitter's frames first: an output of tick k was pushed
+        // after the loop pushed tick k's inputs, so those are then in the
+        // same batch whatever preempts this thread between the two pops.
+        self.pending.extend(std::iter::from_fn(|| sent.pop().ok()));
         let mut batch: Vec<Recorded> = std::iter::from_fn(|| consumed.pop().ok()).collect();
         if let Some(newest) = batch.iter().map(|r| r.t_us).max() {
             self.consumed_up_to_us = self.consumed_up_to_us.max(newest);
         }
-        self.pending.extend(std::iter::from_fn(|| sent.pop().ok()));
-        let wall_us = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.as_micros() as u64);
+        let wall_us = ((i128::from(rt::clock::now_ns()) + self.realtime_offset_ns).max(0) / 1000) as u64;
         let due = |r: &Recorded| last || r.t_us <= self.consumed_up_to_us || r.t_us + 1_000_000 <= wall_us;
         let (now, later): (Vec<Recorded>, Vec<Recorded>) = self.pending.drain(..).partition(due);
         self.pending = later;
