@@ -25,6 +25,8 @@
 //!   is compiled into this test): a nested `cargo` would build the release
 //!   profile and the dev-dependencies from within `cargo test`.
 
+mod common;
+
 #[allow(dead_code)] // its `main`: the test calls `write_logs` only
 #[path = "../examples/make-calibration-logs.rs"]
 mod make_calibration_logs;
@@ -205,8 +207,11 @@ fn readme_commands_run_on_a_fresh_clone() {
     let dir = work.path();
     let tracked = copy_repository(dir);
 
-    let bin = Path::new(env!("CARGO_BIN_EXE_epb-estimator"));
-    let path = format!("{}:{}", bin.parent().unwrap().display(), std::env::var("PATH").unwrap_or_default());
+    // The binary's folder (or, cross-testing, a script that starts it
+    // through the runner) first on PATH.
+    let bin_work = tempfile::tempdir().unwrap();
+    let bin_dir = common::binary_dir(bin_work.path());
+    let path = format!("{}:{}", bin_dir.display(), std::env::var("PATH").unwrap_or_default());
 
     // The copy's .venv/bin/python: the interpreter the cantools tests use.
     let python = python::python();
