@@ -144,6 +144,19 @@ pub struct ChannelPlan {
 }
 
 impl ChannelPlan {
+    /// The messages this channel sends: pressure, mechanics, and the
+    /// health and link-health messages it owns.
+    pub fn outputs(&self) -> impl Iterator<Item = &OutputMessage> {
+        [
+            Some(&self.pressure.0),
+            Some(&self.mechanics.0),
+            self.health.as_ref().map(|h| &h.0),
+            self.link_health.as_ref().map(|h| &h.0),
+        ]
+        .into_iter()
+        .flatten()
+    }
+
     /// Writes into `data` the input frame a healthy EPB module would send
     /// with `p_kpa` and rolling counter `counter`: the multiplexors set to
     /// select the input signal, the counter, and the checksum last.
@@ -288,13 +301,7 @@ fn plan_claims(cfg: &Config, channels: &[ChannelPlan]) -> Result<Vec<PlannedClai
     }
     let mut claims: Vec<PlannedClaim> = Vec::new();
     for c in channels {
-        let messages = [
-            Some(&c.pressure.0),
-            Some(&c.mechanics.0),
-            c.health.as_ref().map(|h| &h.0),
-            c.link_health.as_ref().map(|h| &h.0),
-        ];
-        for m in messages.into_iter().flatten().filter(|m| m.extended) {
+        for m in c.outputs().filter(|m| m.extended) {
             let address = (m.id & 0xFF) as u8;
             if address >= crate::can::j1939::NULL_ADDRESS {
                 return Err(invalid(
@@ -400,20 +407,9 @@ fn check_loop_guard(cfg: &Config, buses: &[String], channels: &[ChannelPlan]) ->
             buses.iter().enumerate().filter(|(i, _)| set & (1 << i) != 0).map(|(_, n)| n.as_str()).collect();
         v.join(", ")
     };
-    fn outputs(c: &ChannelPlan) -> Vec<&OutputMessage> {
-        [
-            Some(&c.pressure.0),
-            Some(&c.mechanics.0),
-            c.health.as_ref().map(|h| &h.0),
-            c.link_health.as_ref().map(|h| &h.0),
-        ]
-        .into_iter()
-        .flatten()
-        .collect()
-    }
     // Two messages with one ID on one bus: a receiver could not tell whose.
     let all: Vec<(usize, &OutputMessage)> =
-        channels.iter().enumerate().flat_map(|(i, c)| outputs(c).into_iter().map(move |m| (i, m))).collect();
+        channels.iter().enumerate().flat_map(|(i, c)| c.outputs().map(move |m| (i, m))).collect();
     for (k, (i, a)) in all.iter().enumerate() {
         for (j, b) in &all[k + 1..] {
             let both = reached(cfg, buses, a.buses) & reached(cfg, buses, b.buses);
@@ -435,7 +431,7 @@ fn check_loop_guard(cfg: &Config, buses: &[String], channels: &[ChannelPlan]) ->
         }
     }
     for (i, c) in channels.iter().enumerate() {
-        for m in outputs(c) {
+        for m in c.outputs() {
             let reach = reached(cfg, buses, m.buses);
             for (j, input) in channels.iter().enumerate() {
                 if reach & (1 << input.input_bus) == 0 || !input.route.matches(m.id, m.extended) {
@@ -752,18 +748,7 @@ impl Plan {
     /// Every ID the plan sends, besides the address-claim frames (PGN
     /// 60928, and 59904 never: the daemon only answers requests).
     pub fn output_ids(&self) -> Vec<(u32, bool)> {
-        let mut ids = Vec::new();
-        for c in &self.channels {
-            ids.push((c.pressure.0.id, c.pressure.0.extended));
-            ids.push((c.mechanics.0.id, c.mechanics.0.extended));
-            if let Some(h) = &c.health {
-                ids.push((h.0.id, h.0.extended));
-            }
-            if let Some(h) = &c.link_health {
-                ids.push((h.0.id, h.0.extended));
-            }
-        }
-        ids
+        self.channels.iter().flat_map(ChannelPlan::outputs).map(|m| (m.id, m.extended)).collect()
     }
 
     /// What `check-config` prints: IDs, signals, scaling, parameters.
@@ -808,15 +793,7 @@ impl Plan {
                 );
             }
             for c in &self.channels {
-                for m in [
-                    Some(&c.pressure.0),
-                    Some(&c.mechanics.0),
-                    c.health.as_ref().map(|h| &h.0),
-                    c.link_health.as_ref().map(|h| &h.0),
-                ]
-                .into_iter()
-                .flatten()
-                {
+                for m in c.outputs() {
                     if m.buses & (1 << b) != 0 {
                         let _ = writeln!(o, "  sends   {} 0x{:08X} for channel {}", m.name, m.id, c.name);
                     }

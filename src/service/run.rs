@@ -389,15 +389,7 @@ impl LoopBody {
             min_message_period_ns: plan
                 .channels
                 .iter()
-                .flat_map(|c| {
-                    [
-                        Some(&c.pressure.0),
-                        Some(&c.mechanics.0),
-                        c.health.as_ref().map(|h| &h.0),
-                        c.link_health.as_ref().map(|h| &h.0),
-                    ]
-                })
-                .flatten()
+                .flat_map(crate::can::plan::ChannelPlan::outputs)
                 .map(|m| u64::from(m.period_ticks))
                 .min()
                 .unwrap_or(1)
