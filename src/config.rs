@@ -272,6 +272,9 @@ pub struct ChannelSection {
     /// EPBE_LinkHealth (dropped output and input frames). Unset: sent when
     /// the DBC has `EPBE_LinkHealth`; `""` turns it off.
     pub link_health_message: Option<String>,
+    /// EPBE_Prediction (the look-ahead of docs/model.md §11). Unset: sent
+    /// when the DBC has `EPBE_Prediction`; `""` turns it off.
+    pub prediction_message: Option<String>,
     /// Rewrites the J1939 source address (low byte) of this channel's
     /// output IDs, so that several channels can share the DBC's messages.
     pub output_source_address: Option<u8>,
@@ -284,6 +287,7 @@ pub struct ChannelSection {
     pub mechanics_period_ms: Option<u32>,
     pub health_period_ms: Option<u32>,
     pub link_health_period_ms: Option<u32>,
+    pub prediction_period_ms: Option<u32>,
     #[serde(default = "default_stale")]
     pub stale_after_ms: u32,
     #[serde(default = "default_lost")]
@@ -546,6 +550,7 @@ impl Config {
                 ("mechanics_period_ms", section.mechanics_period_ms),
                 ("health_period_ms", section.health_period_ms),
                 ("link_health_period_ms", section.link_health_period_ms),
+                ("prediction_period_ms", section.prediction_period_ms),
             ] {
                 if p == Some(0) {
                     return Err(invalid(format!("{at}: {what} must be at least 1")));

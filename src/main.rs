@@ -42,6 +42,9 @@ enum Command {
         /// Write an SVG plot here.
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// Write the predictions CSV here (the look-ahead of EPBE_Prediction every 10 ms; `-`: stdout).
+        #[arg(long)]
+        predictions: Option<PathBuf>,
     },
     /// The daemon: SocketCAN in, estimates out, 1 ms loop.
     Run {
@@ -74,6 +77,9 @@ enum Command {
         /// Write an SVG plot of the first channel here.
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// Write the predictions CSV here: each channel's EPBE_Prediction look-ahead, one row per frame.
+        #[arg(long)]
+        predictions: Option<PathBuf>,
         /// Report residuals against a measured pressure, MESSAGE.SIGNAL
         /// (e.g. EPB_TestRig.TR_ChamberPressure).
         #[arg(long, value_name = "MESSAGE.SIGNAL")]
@@ -190,7 +196,7 @@ fn main() -> ExitCode {
 
 fn dispatch(command: Command) -> Result<(), CliError> {
     match command {
-        Command::Simulate { config, scenario, profile, set, csv, plot } => {
+        Command::Simulate { config, scenario, profile, set, csv, plot, predictions } => {
             service::simulate::run(&service::simulate::SimulateArgs {
                 config,
                 scenario,
@@ -198,15 +204,17 @@ fn dispatch(command: Command) -> Result<(), CliError> {
                 set,
                 csv,
                 plot,
+                predictions,
             })
         }
-        Command::Replay { config, input, output, csv, plot, measured, log } => {
+        Command::Replay { config, input, output, csv, plot, predictions, measured, log } => {
             let args = service::replay::ReplayArgs {
                 config,
                 input,
                 output,
                 csv,
                 plot,
+                predictions,
                 measured,
                 log: log.options(),
             };

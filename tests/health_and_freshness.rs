@@ -82,7 +82,7 @@ fn every_output_frame_carries_its_tick_and_period() {
     assert!(b.frames.len() > 400);
     for (k, f) in &b.frames {
         assert_eq!(f.tick, *k, "0x{:08X}", f.id);
-        let period = if f.id == PRESSURE_ID || f.id == 0x0CFF_3180 { 10 } else { 1000 };
+        let period = if [PRESSURE_ID, 0x0CFF_3180, 0x0CFF_3480].contains(&f.id) { 10 } else { 1000 };
         assert_eq!(f.period_ticks, period, "0x{:08X}", f.id);
     }
 }

@@ -717,7 +717,9 @@ nozzle2_area_mm2 = 6.0
     let decoded_out = cantools_decode(&python, &out, true);
     assert_eq!(decoded_out.len(), out.lines().count(), "every output frame is a DBC message");
     let ids: std::collections::BTreeSet<u32> = decoded_out.iter().map(|d| d.id).collect();
-    let mut want: Vec<u32> = output_ids(0x80).into_iter().chain(output_ids(0x81)).collect();
+    // EPBE_Prediction (0x0CFF34xx) too: tests/predictions.rs checks its content.
+    let mut want: Vec<u32> =
+        output_ids(0x80).into_iter().chain(output_ids(0x81)).chain([0x0CFF_3480, 0x0CFF_3481]).collect();
     want.sort();
     assert_eq!(ids.into_iter().collect::<Vec<_>>(), want, "each channel sends its own IDs");
 

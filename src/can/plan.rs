@@ -112,6 +112,15 @@ pub struct LinkHealthSignals {
     pub dropped_inputs: SignalPlan,
 }
 
+/// EPBE_Prediction's signals (docs/model.md §11).
+#[derive(Clone, Debug)]
+pub struct PredictionSignals {
+    pub time_to_contact: SignalPlan,
+    pub time_to_release: SignalPlan,
+    pub time_to_settle: SignalPlan,
+    pub settled_clamp_force: SignalPlan,
+}
+
 /// One channel, compiled.
 #[derive(Clone, Debug)]
 pub struct ChannelPlan {
@@ -137,6 +146,8 @@ pub struct ChannelPlan {
     pub health: Option<(OutputMessage, HealthSignals)>,
     /// EPBE_LinkHealth, shared the same way; None when not configured.
     pub link_health: Option<(OutputMessage, LinkHealthSignals)>,
+    /// EPBE_Prediction, the channel's own; None when not configured.
+    pub prediction: Option<(OutputMessage, PredictionSignals)>,
     /// The bus the input is read from, an index into [`Plan::buses`].
     pub input_bus: usize,
     /// The buses the estimates are sent on, as a bit set over [`Plan::buses`].
@@ -144,6 +155,19 @@ pub struct ChannelPlan {
 }
 
 impl ChannelPlan {
+    /// Every output message of the channel.
+    pub fn outputs(&self) -> impl Iterator<Item = &OutputMessage> {
+        [
+            Some(&self.pressure.0),
+            Some(&self.mechanics.0),
+            self.health.as_ref().map(|h| &h.0),
+            self.link_health.as_ref().map(|h| &h.0),
+            self.prediction.as_ref().map(|h| &h.0),
+        ]
+        .into_iter()
+        .flatten()
+    }
+
     /// Writes into `data` the input frame a healthy EPB module would send
     /// with `p_kpa` and rolling counter `counter`: the multiplexors set to
     /// select the input signal, the counter, and the checksum last.
@@ -286,13 +310,7 @@ fn plan_claims(cfg: &Config, channels: &[ChannelPlan]) -> Result<Vec<PlannedClai
     }
     let mut claims: Vec<PlannedClaim> = Vec::new();
     for c in channels {
-        let messages = [
-            Some(&c.pressure.0),
-            Some(&c.mechanics.0),
-            c.health.as_ref().map(|h| &h.0),
-            c.link_health.as_ref().map(|h| &h.0),
-        ];
-        for m in messages.into_iter().flatten().filter(|m| m.extended) {
+        for m in c.outputs().filter(|m| m.extended) {
             let address = (m.id & 0xFF) as u8;
             if address >= crate::can::j1939::NULL_ADDRESS {
                 return Err(invalid(
@@ -399,15 +417,7 @@ fn check_loop_guard(cfg: &Config, buses: &[String], channels: &[ChannelPlan]) ->
         v.join(", ")
     };
     fn outputs(c: &ChannelPlan) -> Vec<&OutputMessage> {
-        [
-            Some(&c.pressure.0),
-            Some(&c.mechanics.0),
-            c.health.as_ref().map(|h| &h.0),
-            c.link_health.as_ref().map(|h| &h.0),
-        ]
-        .into_iter()
-        .flatten()
-        .collect()
+        c.outputs().collect()
     }
     // Two messages with one ID on one bus: a receiver could not tell whose.
     let all: Vec<(usize, &OutputMessage)> =
@@ -688,6 +698,32 @@ impl Plan {
                     }
                 }
             };
+            let prediction_name = match &s.prediction_message {
+                Some(name) if name.is_empty() => None,
+                Some(name) => Some(name.as_str()),
+                None => database.message("EPBE_Prediction").map(|_| "EPBE_Prediction"),
+            };
+            let prediction = match prediction_name {
+                None => None,
+                Some(name) => {
+                    let msg = message("prediction_message", name)?;
+                    Some((
+                        output("prediction_message", name, s.prediction_period_ms)?,
+                        PredictionSignals {
+                            time_to_contact: role(cfg, msg, "EPBE_TimeToContact", "_TimeToContact", &at)?,
+                            time_to_release: role(cfg, msg, "EPBE_TimeToRelease", "_TimeToRelease", &at)?,
+                            time_to_settle: role(cfg, msg, "EPBE_TimeToSettle", "_TimeToSettle", &at)?,
+                            settled_clamp_force: role(
+                                cfg,
+                                msg,
+                                "EPBE_SettledClampForce",
+                                "_SettledClampForce",
+                                &at,
+                            )?,
+                        },
+                    ))
+                }
+            };
             let model = Model::with_tick(&ch.model, f64::from(period_us) * 1e-6).map_err(|source| {
                 ConfigError::Model { file: cfg.origin.clone(), section: format!("{at} model"), source }
             })?;
@@ -713,6 +749,7 @@ impl Plan {
                 mechanics,
                 health,
                 link_health,
+                prediction,
                 input_bus,
                 output_buses,
             });
@@ -750,6 +787,9 @@ impl Plan {
                 ids.push((h.0.id, h.0.extended));
             }
             if let Some(h) = &c.link_health {
+                ids.push((h.0.id, h.0.extended));
+            }
+            if let Some(h) = &c.prediction {
                 ids.push((h.0.id, h.0.extended));
             }
         }
@@ -795,15 +835,7 @@ impl Plan {
                 );
             }
             for c in &self.channels {
-                for m in [
-                    Some(&c.pressure.0),
-                    Some(&c.mechanics.0),
-                    c.health.as_ref().map(|h| &h.0),
-                    c.link_health.as_ref().map(|h| &h.0),
-                ]
-                .into_iter()
-                .flatten()
-                {
+                for m in c.outputs() {
                     if m.buses & (1 << b) != 0 {
                         let _ = writeln!(o, "  sends   {} 0x{:08X} for channel {}", m.name, m.id, c.name);
                     }
@@ -891,6 +923,12 @@ impl Plan {
             }
             if let Some((lm, ls)) = &c.link_health {
                 out(lm, &[&ls.dropped_frames, &ls.dropped_inputs]);
+            }
+            if let Some((pm, ps)) = &c.prediction {
+                out(
+                    pm,
+                    &[&ps.time_to_contact, &ps.time_to_release, &ps.time_to_settle, &ps.settled_clamp_force],
+                );
             }
             let _ = writeln!(o, "  model   ({} substeps per tick)", c.model.substeps());
             for (key, _) in crate::model::params::KEYS {

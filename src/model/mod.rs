@@ -37,6 +37,7 @@
 pub mod flow;
 pub mod params;
 pub mod piston;
+pub mod predict;
 pub mod profile;
 
 pub use params::{Derived, ModelParams, ParamError};
@@ -211,7 +212,17 @@ impl Model {
     /// yₙ₊₁ = yₙ + 3/2·h·k₁ + 1/2·h·k₂; then the play operator moves x.
     #[inline]
     fn ros2_substep(&self, s: &mut State, p_epb: f64) {
-        let h = self.h_s;
+        self.ros2_step(s, p_epb, self.h_s);
+    }
+
+    /// One ROS2 step of any length `h` (s) with the absolute EPB pressure
+    /// `p_epb` (Pa) held, then the play operator: the substep of
+    /// [`Model::tick`], and the look-ahead's coarser step
+    /// (src/model/predict.rs). Returns the local error estimate of the
+    /// embedded first-order solution yₙ + h·k₁ (Verwer et al. 1999):
+    /// h·(k₁ + k₂)/2 for (p_pipe, p_c), in Pa.
+    #[inline]
+    pub(crate) fn ros2_step(&self, s: &mut State, p_epb: f64, h: f64) -> [f64; 2] {
         let (f0, j) = self.rhs(p_epb, s.p_pipe_pa, s.p_chamber_pa, s.x_m);
         let gh = ROS2_GAMMA * h;
         let a = [[1.0 - gh * j[0][0], -gh * j[0][1]], [-gh * j[1][0], 1.0 - gh * j[1][1]]];
@@ -224,6 +235,7 @@ impl Model {
         s.p_pipe_pa += h * (1.5 * k1[0] + 0.5 * k2[0]);
         s.p_chamber_pa += h * (1.5 * k1[1] + 0.5 * k2[1]);
         s.x_m = play(&self.d, s.x_m, s.p_chamber_pa - self.d.p_atm_pa);
+        [0.5 * h * (k1[0] + k2[0]), 0.5 * h * (k1[1] + k2[1])]
     }
 
     /// The estimate of a state in user units (docs/model.md §1.2).

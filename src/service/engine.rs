@@ -14,6 +14,7 @@
 
 use crate::can::codec::{DecodeFault, SignalPlan, crc8_j1850};
 use crate::can::plan::{ChannelPlan, MAX_FRAME, OutputMessage, Plan};
+use crate::model::predict::Prediction;
 use crate::model::{Estimate, Phase, State};
 
 /// EPBE_Status values (SPEC.md "CAN").
@@ -145,6 +146,7 @@ struct ChannelState {
     mechanics_counter: u64,
     health_counter: u64,
     link_health_counter: u64,
+    prediction_counter: u64,
     /// Worst wake latency since this channel's previous EPBE_Health (ns).
     max_latency_ns: u64,
     /// The loop overran since the last current EPBE_Pressure frame.
@@ -170,6 +172,7 @@ impl ChannelState {
             mechanics_counter: 0,
             health_counter: 0,
             link_health_counter: 0,
+            prediction_counter: 0,
             max_latency_ns: 0,
             overrun_pressure: false,
             anchor: 0,
@@ -319,6 +322,39 @@ impl Engine {
         ChannelView { p_epb_kpa: c.input_kpa, estimate, status }
     }
 
+    /// The tick offset of channel `ch`'s EPBE_Prediction within its
+    /// period: the channels' look-aheads are spread over the ticks of the
+    /// period (channel i on the i-th tick after the others' frames,
+    /// modulo the period), so that one tick computes at most
+    /// ⌈channels / period⌉ of them.
+    fn prediction_offset(ch: usize, period_ticks: u32) -> u64 {
+        (ch as u64) % u64::from(period_ticks.max(1))
+    }
+
+    /// Whether channel `ch` sends its EPBE_Prediction at the current tick
+    /// (without one configured: at its EPBE_Pressure's cadence), for
+    /// `replay --predictions`.
+    pub fn prediction_due(&self, ch: usize) -> bool {
+        let (plan, c) = (&self.plan.channels[ch], &self.channels[ch]);
+        let (period, offset) = match &plan.prediction {
+            Some((m, _)) => (m.period_ticks, Engine::prediction_offset(ch, m.period_ticks)),
+            None => (plan.pressure.0.period_ticks, 0),
+        };
+        let start = c.anchor + offset;
+        self.tick >= start && (self.tick - start).is_multiple_of(u64::from(period))
+    }
+
+    /// The look-ahead of channel `ch` from its state at the current tick
+    /// with its input held (docs/model.md §11); None while the input is lost.
+    pub fn predict(&self, ch: usize) -> Option<Prediction> {
+        let (plan, c) = (&self.plan.channels[ch], &self.channels[ch]);
+        let (_, lost) = Engine::status(plan, c, self.tick);
+        if lost {
+            return None;
+        }
+        c.state.as_ref().map(|s| plan.model.predict(s, c.input_kpa))
+    }
+
     /// Emits the frames due at the current tick, then steps every channel.
     pub fn step(&mut self, health: LoopHealth, sink: &mut impl FnMut(usize, &OutFrame)) {
         let tick = self.tick;
@@ -383,6 +419,26 @@ impl Engine {
                 sig.dropped_inputs.encode(health.dropped_inputs as f64, &mut f.data);
                 finish(msg, tick, &mut c.link_health_counter, &mut f);
                 sink(i, &f);
+            }
+
+            if let Some((msg, sig)) = &plan.prediction {
+                let offset = Engine::prediction_offset(i, msg.period_ticks);
+                let start = anchor + offset;
+                if tick >= start && (tick - start).is_multiple_of(u64::from(msg.period_ticks)) {
+                    let p = if lost {
+                        None
+                    } else {
+                        c.state.as_ref().map(|s| plan.model.predict(s, c.input_kpa))
+                    };
+                    let mut f = frame(msg);
+                    let ms = |t: Option<f64>| t.map(|t| t * 1e3);
+                    put(&sig.time_to_contact, p.and_then(|p| ms(p.time_to_contact_s)), &mut f.data);
+                    put(&sig.time_to_release, p.and_then(|p| ms(p.time_to_release_s)), &mut f.data);
+                    put(&sig.time_to_settle, p.and_then(|p| ms(p.time_to_settle_s)), &mut f.data);
+                    put(&sig.settled_clamp_force, p.map(|p| p.settled_clamp_force_n), &mut f.data);
+                    finish(msg, tick, &mut c.prediction_counter, &mut f);
+                    sink(i, &f);
+                }
             }
 
             // Step to t_k+1 with the held input; InputStale goes on from the

@@ -320,9 +320,9 @@ mod tests {
     fn a_short_run_reports_every_tick_and_spec_keys() {
         let r = measure(&quiet_config(), 0.05).unwrap();
         assert_eq!(r.stats.ticks, 50);
-        // EPBE_Pressure and EPBE_Mechanics every 10 ms, EPBE_Health and
-        // EPBE_LinkHealth at tick 0.
-        assert_eq!(r.frames_out, 5 * 2 + 2);
+        // EPBE_Pressure, EPBE_Mechanics and EPBE_Prediction every 10 ms,
+        // EPBE_Health and EPBE_LinkHealth at tick 0.
+        assert_eq!(r.frames_out, 5 * 3 + 2);
         assert!(r.stats.samples >= 1 && r.stats.samples <= 50);
         let j = json(&r);
         for key in ["samples", "p50_us", "p99_us", "p999_us", "max_us", "missed"] {

@@ -42,6 +42,8 @@ pub struct ReplayArgs {
     pub output: Option<PathBuf>,
     pub csv: Option<PathBuf>,
     pub plot: Option<PathBuf>,
+    /// The predictions CSV: each EPBE_Prediction's look-ahead (docs/model.md §11).
+    pub predictions: Option<PathBuf>,
     /// `MESSAGE.SIGNAL` of a measured chamber pressure for residuals.
     pub measured: Option<String>,
     /// How the log's interfaces are read.
@@ -499,6 +501,7 @@ fn step(
 /// traces.
 struct TraceObserver {
     csv: Option<Box<dyn Write>>,
+    predictions: Option<Box<dyn Write>>,
     names: Vec<String>,
     t0: Option<u64>,
     plot: Option<PlotDecimators>,
@@ -515,6 +518,14 @@ impl Observer for TraceObserver {
                 && ch == 0
             {
                 d.push(t_s, view.p_epb_kpa, view.estimate.as_ref(), view.status);
+            }
+            if let Some(out) = self.predictions.as_mut()
+                && self.error.is_none()
+                && engine.prediction_due(ch)
+                && let Some(p) = engine.predict(ch)
+                && let Err(err) = trace::write_prediction_row(out, name, t_s, view.p_epb_kpa, &p)
+            {
+                self.error = Some(err);
             }
             let Some(e) = view.estimate else { continue };
             if let Some(out) = self.csv.as_mut()
@@ -594,10 +605,15 @@ pub fn open_input(input: Option<&Path>) -> Result<LogInput, CliError> {
 
 pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
     let started = std::time::Instant::now();
-    if args.output.is_none() && args.csv.is_none() && args.plot.is_none() && args.measured.is_none() {
+    if args.output.is_none()
+        && args.csv.is_none()
+        && args.plot.is_none()
+        && args.measured.is_none()
+        && args.predictions.is_none()
+    {
         return Err(CliError::usage(
-            "replay: no output named: give -o FILE (frames), --csv FILE (trace), --plot FILE.svg or \
-             --measured MESSAGE.SIGNAL (residuals); `-` is standard output",
+            "replay: no output named: give -o FILE (frames), --csv FILE (trace), --plot FILE.svg, \
+             --predictions FILE or --measured MESSAGE.SIGNAL (residuals); `-` is standard output",
         ));
     }
     let mut config = Config::load(args.config.as_deref()).map_err(super::config_error)?;
@@ -627,8 +643,16 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
         }
         None => None,
     };
+    let predictions = match &args.predictions {
+        Some(p) => {
+            let mut w = trace::create(p).map_err(io_err(p))?;
+            writeln!(w, "{}", trace::PREDICTION_HEADER).map_err(io_err(p))?;
+            Some(w)
+        }
+        None => None,
+    };
     let plot = args.plot.as_ref().map(|_| PlotDecimators::new());
-    let mut observer = TraceObserver { csv, names, t0: None, plot, error: None };
+    let mut observer = TraceObserver { csv, predictions, names, t0: None, plot, error: None };
     let mut output: Option<Box<dyn Write>> = match &args.output {
         Some(p) => Some(trace::create(p).map_err(io_err(p))?),
         None => None,
@@ -663,6 +687,10 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
     }
     if let Some(mut w) = observer.csv.take() {
         let p = args.csv.as_deref().unwrap_or(Path::new("-"));
+        w.flush().map_err(io_err(p))?;
+    }
+    if let Some(mut w) = observer.predictions.take() {
+        let p = args.predictions.as_deref().unwrap_or(Path::new("-"));
         w.flush().map_err(io_err(p))?;
     }
     if let (Some(p), Some(d)) = (&args.plot, &observer.plot) {

@@ -397,6 +397,7 @@ impl LoopBody {
                         Some(&c.mechanics.0),
                         c.health.as_ref().map(|h| &h.0),
                         c.link_health.as_ref().map(|h| &h.0),
+                        c.prediction.as_ref().map(|h| &h.0),
                     ]
                 })
                 .flatten()

@@ -21,6 +21,8 @@ pub struct SimulateArgs {
     pub set: Vec<String>,
     pub csv: Option<PathBuf>,
     pub plot: Option<PathBuf>,
+    /// The look-ahead every 10 ms (docs/model.md §11).
+    pub predictions: Option<PathBuf>,
 }
 
 pub fn run(args: &SimulateArgs) -> Result<(), CliError> {
@@ -55,7 +57,10 @@ pub fn run(args: &SimulateArgs) -> Result<(), CliError> {
     if let Some(path) = &args.plot {
         write_plot(path, &title, &params, &rows)?;
     }
-    if args.csv.is_none() && args.plot.is_none() {
+    if let Some(path) = &args.predictions {
+        write_predictions(path, name, &model, &profile)?;
+    }
+    if args.csv.is_none() && args.plot.is_none() && args.predictions.is_none() {
         write_csv(std::path::Path::new("-"), name, &rows)?;
     }
     Ok(())
@@ -72,6 +77,31 @@ fn write_csv(path: &std::path::Path, channel: &str, rows: &[Row]) -> Result<(), 
 }
 
 use std::io::Write;
+
+/// Every 10 ms of the profile, the look-ahead from the state then with the
+/// input of that row held (docs/model.md §11): what EPBE_Prediction says.
+fn write_predictions(
+    path: &std::path::Path,
+    channel: &str,
+    model: &Model,
+    profile: &Profile,
+) -> Result<(), CliError> {
+    const EVERY_TICKS: usize = 10;
+    let fail = |e: std::io::Error| CliError::write(path, &e);
+    let mut out = trace::create(path).map_err(fail)?;
+    writeln!(out, "{}", trace::PREDICTION_HEADER).map_err(fail)?;
+    let mut state = None;
+    for (k, p_epb_kpa) in profile.samples().enumerate() {
+        let s = state.get_or_insert_with(|| model.initial_state(p_epb_kpa));
+        if k % EVERY_TICKS == 0 {
+            let p = model.predict(s, p_epb_kpa);
+            trace::write_prediction_row(&mut out, channel, k as f64 * model.tick_s(), p_epb_kpa, &p)
+                .map_err(fail)?;
+        }
+        model.tick(s, p_epb_kpa);
+    }
+    out.flush().map_err(fail)
+}
 
 /// The trace figure of `simulate` and `replay` (see [`trace_figure`]).
 pub fn write_plot(

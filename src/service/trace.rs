@@ -39,3 +39,28 @@ pub fn create(path: &std::path::Path) -> std::io::Result<Box<dyn Write>> {
         Ok(Box::new(std::io::BufWriter::new(std::fs::File::create(path)?)))
     }
 }
+
+/// The predictions CSV of `simulate --predictions` and `replay
+/// --predictions` (docs/model.md §11): one row per EPBE_Prediction, times
+/// in ms, empty where not available.
+pub const PREDICTION_HEADER: &str =
+    "channel,t_s,p_epb_kpa,time_to_contact_ms,time_to_release_ms,time_to_settle_ms,settled_clamp_force_n";
+
+/// Writes one predictions row (fixed decimals: 1 ms, 0.1 N).
+pub fn write_prediction_row(
+    out: &mut impl Write,
+    channel: &str,
+    t_s: f64,
+    p_epb_kpa: f64,
+    p: &crate::model::predict::Prediction,
+) -> std::io::Result<()> {
+    let ms = |t: Option<f64>| t.map_or(String::new(), |t| format!("{:.0}", t * 1e3));
+    writeln!(
+        out,
+        "{channel},{t_s:.3},{p_epb_kpa:.3},{},{},{},{:.1}",
+        ms(p.time_to_contact_s),
+        ms(p.time_to_release_s),
+        ms(p.time_to_settle_s),
+        p.settled_clamp_force_n
+    )
+}

@@ -1,0 +1,234 @@
+//! Looking ahead (issue 12; docs/model.md §11): from a channel's state
+//! (pipe and chamber pressure, stroke and so the hysteresis branch), with
+//! the EPB delivery pressure held at its newest value, when the pads touch
+//! the drum, when they leave it, when the chamber is within 5 kPa of the
+//! delivery pressure, and the clamp force the motion ends at.
+//!
+//! The same equations as [`Model::tick`] (§4–§6), integrated ahead with the
+//! same ROS2 step (§7.2) but with an adaptive step length instead of the
+//! tick's fixed substeps: the embedded first-order solution yₙ + h·k₁ gives
+//! a local error estimate h·(k₁ + k₂)/2, and the step grows or shrinks to
+//! hold it at [`ERROR_PA`]. The motion's fast parts (the first milliseconds
+//! after a step, the breaks in capacitance at P_th and P_ct) get short
+//! steps and the long exponential approach to the delivery pressure gets
+//! long ones, so a whole 10 s look-ahead takes a few dozen steps instead of
+//! the 40 000 substeps of 10 000 ticks. The events are located inside a
+//! step by interpolating the chamber pressure to the phase boundary that
+//! causes them: contact at pg = P_ct on the release branch, release at
+//! pg = P_ct + H on the supply branch (§5.2–§5.3). The pressures of a
+//! passive network stay between the extremes of p_epb, p_pipe and p_c, so
+//! once both pressures are within [`CONVERGED_PA`] of the delivery pressure
+//! nothing can change any more: the stroke ends at play(x, p_epb) (§5.3)
+//! and the look-ahead stops.
+//!
+//! Accuracy (tests/predictions.rs): against the model itself, [`Model::tick`]
+//! stepped tick by tick with the input held, within 2 % or 5 ms for the
+//! times and 2 % or 20 N for the force, on the six scenarios of §9 sampled
+//! every 10 ms and on random states, inputs and parameter sets.
+
+use super::piston::{Phase, clamp_force_n, play, x_release};
+use super::{Model, State};
+
+/// How far ahead the prediction looks (s).
+pub const HORIZON_S: f64 = 10.0;
+
+/// "Settled": the chamber within this of the delivery pressure (Pa).
+pub const SETTLE_BAND_PA: f64 = 5e3;
+
+/// Target local error of one look-ahead step, on either pressure: this
+/// (Pa) plus [`ERROR_REL`] times the chamber's distance to the nearest
+/// pressure at which an event happens (the delivery pressure, the edge of
+/// the settle band, P_ct, P_ct + H). Chosen on a survey of 3000 random
+/// states and parameter sets (tests/predictions.rs, `survey`): the worst
+/// prediction used 46 % of its tolerance, at most 251 steps, 117 on
+/// average; 500 Pa flat or 200 Pa + 1 % missed.
+pub const ERROR_PA: f64 = 100.0;
+
+/// See [`ERROR_PA`].
+pub const ERROR_REL: f64 = 0.005;
+
+/// Both pressures this close to the delivery pressure: the motion is over
+/// (Pa). The stroke can then move by at most A_p/K_p · 20 Pa (3 µm, 2 N
+/// with the defaults) more.
+pub const CONVERGED_PA: f64 = 20.0;
+
+/// Steps across a break in the motion are shortened down to this (s).
+const EVENT_STEP_S: f64 = 1e-3;
+
+/// Pipe and chamber closer than this (Pa) count as level for the chamber's
+/// direction of motion.
+const TURN_PA: f64 = 50.0;
+
+/// The first step (s); the controller adapts it from there.
+const FIRST_STEP_S: f64 = 1e-3;
+
+/// The longest step (s).
+const MAX_STEP_S: f64 = 1.0;
+
+/// The most steps of one look-ahead, rejected ones included: a bound on
+/// the cost whatever the state (the tests never come near it).
+pub const MAX_STEPS: u32 = 400;
+
+/// What the model does from a state with the input held
+/// ([`Model::predict`]). Times are from the state's instant, in seconds,
+/// rounded up to the model's tick (the first tick at which it holds);
+/// `None` is "not within [`HORIZON_S`]".
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Prediction {
+    /// Until the clamp force becomes > 0 (0 when it already is).
+    pub time_to_contact_s: Option<f64>,
+    /// Until the clamp force is back to 0 (0 when it already is).
+    pub time_to_release_s: Option<f64>,
+    /// Until the chamber is within [`SETTLE_BAND_PA`] of the delivery
+    /// pressure and stays there (0 when it already is and will).
+    pub time_to_settle_s: Option<f64>,
+    /// The clamp force at the end of the motion (or at the horizon) (N).
+    pub settled_clamp_force_n: f64,
+    /// The stroke at the end of the motion (m).
+    pub settled_stroke_m: f64,
+    /// The motion ended within the horizon.
+    pub converged: bool,
+    /// Steps taken, rejected ones included (the cost).
+    pub steps: u32,
+}
+
+impl Model {
+    /// What the model does from `s` with the EPB pressure `p_epb_kpa`
+    /// (gauge) held from now on, up to [`HORIZON_S`] ahead (see the module
+    /// documentation). Pure, no allocation; at most [`MAX_STEPS`] ROS2 steps.
+    pub fn predict(&self, s: &State, p_epb_kpa: f64) -> Prediction {
+        self.predict_within(s, p_epb_kpa, HORIZON_S)
+    }
+
+    /// As [`Model::predict`] with another horizon (s).
+    pub fn predict_within(&self, s: &State, p_epb_kpa: f64, horizon_s: f64) -> Prediction {
+        let d = self.derived();
+        let p_epb = d.p_atm_pa + p_epb_kpa * 1e3;
+        let pg_epb = p_epb - d.p_atm_pa;
+        // The chamber pressures at which the clamp force starts (release
+        // branch at x_ct) and ends (supply branch at x_ct), §5.2–§5.3.
+        let pg_contact = (d.f_kpl_n - d.k_p * d.x_ct_m) / d.area_piston_m2;
+        let pg_release = pg_contact + d.hysteresis_pa;
+        let in_contact = |x: f64| clamp_force_n(d, x) > 0.0;
+        let outside = |p_c: f64| (p_c - p_epb).abs() > SETTLE_BAND_PA;
+        // Which piece of the piecewise motion a state is on (§5.2–§5.3,
+        // §6.3): the stroke's phase, whether it sits on the release or the
+        // supply branch or inside the band, and the settle band.
+        let regime = |y: State| {
+            const ON: f64 = 1e-9;
+            let pg = y.p_chamber_pa - d.p_atm_pa;
+            let on_release = x_release(d, pg).0 <= y.x_m + ON;
+            let on_supply = x_release(d, pg - d.hysteresis_pa).0 >= y.x_m - ON;
+            // The chamber's direction (ṁ₂ flows from the higher of pipe
+            // and chamber): the play operator sees the state only at step
+            // ends, so a turning point of p_c, which sets where the stroke
+            // stops, must fall inside a short step.
+            let dp = y.p_pipe_pa - y.p_chamber_pa;
+            let direction = if dp > TURN_PA {
+                1
+            } else if dp < -TURN_PA {
+                -1
+            } else {
+                0
+            };
+            (
+                Phase::of_stroke(d, y.x_m),
+                in_contact(y.x_m),
+                on_release,
+                on_supply,
+                outside(y.p_chamber_pa),
+                direction,
+            )
+        };
+
+        let mut y = *s;
+        let mut t = 0.0;
+        let mut contact = in_contact(y.x_m).then_some(0.0);
+        let mut release = (!in_contact(y.x_m)).then_some(0.0);
+        let mut settle = (!outside(y.p_chamber_pa)).then_some(0.0);
+        let mut h = FIRST_STEP_S;
+        let mut steps = 0u32;
+        let mut converged = false;
+        while steps < MAX_STEPS {
+            if (y.p_chamber_pa - p_epb).abs() < CONVERGED_PA && (y.p_pipe_pa - p_epb).abs() < CONVERGED_PA {
+                converged = true;
+                break;
+            }
+            if t >= horizon_s {
+                break;
+            }
+            let h_try = h.min(horizon_s - t);
+            let mut next = y;
+            let err = self.ros2_step(&mut next, p_epb, h_try);
+            steps += 1;
+            // Tight where a small error in pressure moves an event: near the
+            // delivery pressure, the edge of the settle band, P_ct and P_ct + H.
+            let pg = next.p_chamber_pa - d.p_atm_pa;
+            let dist = (pg - pg_epb)
+                .abs()
+                .min(((pg - pg_epb).abs() - SETTLE_BAND_PA).abs())
+                .min((pg - pg_contact).abs())
+                .min((pg - pg_release).abs());
+            let e = err[0].abs().max(err[1].abs()) / (ERROR_PA + ERROR_REL * dist);
+            let factor = if e > 0.0 { (0.9 / e.sqrt()).clamp(0.2, 4.0) } else { 4.0 };
+            if e > 1.0 && h_try > 1e-6 {
+                h = h_try * factor;
+                continue;
+            }
+            // A step across a break in the motion (the piston leaving or
+            // reaching a branch, a phase boundary, the settle band) is
+            // taken again shorter, down to EVENT_STEP_S, so that the
+            // event is located inside one short step and no step
+            // integrates across a jump in the chamber's capacitance.
+            if h_try > EVENT_STEP_S && regime(y) != regime(next) {
+                h = (0.25 * h_try).max(EVENT_STEP_S);
+                continue;
+            }
+            h = (h_try * factor).min(MAX_STEP_S);
+            let (pg0, pg1) = (y.p_chamber_pa - d.p_atm_pa, next.p_chamber_pa - d.p_atm_pa);
+            let at = |target: f64| {
+                let frac = if pg1 != pg0 { ((target - pg0) / (pg1 - pg0)).clamp(0.0, 1.0) } else { 1.0 };
+                t + frac * h_try
+            };
+            let (was, now) = (in_contact(y.x_m), in_contact(next.x_m));
+            if !was && now && contact.is_none() {
+                contact = Some(at(pg_contact));
+            }
+            if was && !now && release.is_none() {
+                release = Some(at(pg_release));
+            }
+            match (outside(y.p_chamber_pa), outside(next.p_chamber_pa)) {
+                (_, true) => settle = None,
+                (true, false) => {
+                    let target = if pg1 > pg_epb { pg_epb + SETTLE_BAND_PA } else { pg_epb - SETTLE_BAND_PA };
+                    settle = Some(at(target));
+                }
+                (false, false) => {}
+            }
+            y = next;
+            t += h_try;
+        }
+        if converged {
+            // Nothing moves any more but the last micrometres of the
+            // branch the stroke is on (§5.3).
+            y.x_m = play(d, y.x_m, pg_epb);
+            if in_contact(y.x_m) && contact.is_none() {
+                contact = Some(t);
+            }
+            if !in_contact(y.x_m) && release.is_none() {
+                release = Some(t);
+            }
+        }
+        let tick = self.tick_s();
+        let to_tick = |v: Option<f64>| v.map(|t| ((t / tick - 1e-9).ceil().max(0.0)) * tick);
+        Prediction {
+            time_to_contact_s: to_tick(contact),
+            time_to_release_s: to_tick(release),
+            time_to_settle_s: to_tick(settle),
+            settled_clamp_force_n: clamp_force_n(d, y.x_m),
+            settled_stroke_m: y.x_m,
+            converged,
+            steps,
+        }
+    }
+}
