@@ -14,7 +14,9 @@
 //! and encodes the output frames, which are counted instead of sent. The
 //! synthetic EPB pressure steps 850 ↔ 50 kPa every 2 s, so the model goes
 //! through all its regimes (choked and laminar flow, every piston phase).
-//! The work of one tick is one small function, [`SyntheticLoad::tick`].
+//! The work of one tick is one small function, [`SyntheticLoad::tick`];
+//! its execution time (from the wake to the frames encoded) is reported
+//! beside the wake latency: p50, p99 and max.
 
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -67,6 +69,16 @@ pub struct LatencyRun {
     /// The wake latencies as cyclictest's histogram has them: (µs,
     /// truncated; wakes), the buckets with any wakes, ascending.
     pub histogram_us: Vec<(u64, u64)>,
+    /// How long the work of a tick took (ns): p50, p99, max, beside the
+    /// wake latency.
+    pub exec_p50_ns: u64,
+    pub exec_p99_ns: u64,
+    pub exec_max_ns: u64,
+    /// The same in the loop thread's CPU time (CLOCK_THREAD_CPUTIME_ID):
+    /// the work itself, without the time the thread was preempted.
+    pub cpu_p50_ns: u64,
+    pub cpu_p99_ns: u64,
+    pub cpu_max_ns: u64,
 }
 
 /// `latency`: loads the configuration, runs the loop for `args.seconds`,
@@ -129,6 +141,12 @@ pub fn measure(cfg: &Config, seconds: f64) -> Result<LatencyRun, CliError> {
         channels: load.channels(),
         frames_out: load.frames_out(),
         histogram_us: histogram_us(report.stats.histogram()),
+        exec_p50_ns: load.exec.value_at_quantile(0.5),
+        exec_p99_ns: load.exec.value_at_quantile(0.99),
+        exec_max_ns: load.exec.max(),
+        cpu_p50_ns: load.cpu.value_at_quantile(0.5),
+        cpu_p99_ns: load.cpu.value_at_quantile(0.99),
+        cpu_max_ns: load.cpu.max(),
     })
 }
 
@@ -144,6 +162,11 @@ pub struct SyntheticLoad {
     ticks_per_input: u64,
     ticks: u64,
     frames_out: u64,
+    /// The execution time of each tick's work (ns), from the wake to the
+    /// frames encoded: allocated here, recorded without allocating.
+    exec: Histogram<u64>,
+    /// The same in thread CPU time.
+    cpu: Histogram<u64>,
 }
 
 /// How often the synthetic EPB module sends its pressure.
@@ -163,6 +186,10 @@ impl SyntheticLoad {
             ticks_per_input: (INPUT_PERIOD_MS * 1000 / period_us).max(1),
             ticks,
             frames_out: 0,
+            exec: Histogram::new_with_bounds(1, 10_000_000_000, 3)
+                .map_err(|e| CliError::new(crate::error::exit::SOFTWARE, format!("histogram: {e}")))?,
+            cpu: Histogram::new_with_bounds(1, 10_000_000_000, 3)
+                .map_err(|e| CliError::new(crate::error::exit::SOFTWARE, format!("histogram: {e}")))?,
         })
     }
 
@@ -182,6 +209,8 @@ impl SyntheticLoad {
     /// One tick of the engine; breaks after the last tick.
     #[inline]
     pub fn tick(&mut self, tick: LoopTick) -> ControlFlow<()> {
+        let started = crate::rt::clock::now_ns();
+        let started_cpu = thread_cpu_ns();
         if tick.index.is_multiple_of(self.ticks_per_input) {
             let p_kpa = self.p_epb_kpa(tick.index);
             let counter = tick.index / self.ticks_per_input;
@@ -205,6 +234,8 @@ impl SyntheticLoad {
             std::hint::black_box(f);
             *frames_out += 1;
         });
+        self.exec.saturating_record(crate::rt::clock::now_ns().saturating_sub(started).max(1));
+        self.cpu.saturating_record(thread_cpu_ns().saturating_sub(started_cpu).max(1));
         if tick.index + 1 >= self.ticks { ControlFlow::Break(()) } else { ControlFlow::Continue(()) }
     }
 
@@ -216,6 +247,13 @@ impl SyntheticLoad {
     pub fn engine(&self) -> &Engine {
         &self.engine
     }
+}
+
+/// The calling thread's CPU time (ns).
+fn thread_cpu_ns() -> u64 {
+    use nix::time::{ClockId, clock_gettime};
+    let ts = clock_gettime(ClockId::CLOCK_THREAD_CPUTIME_ID).unwrap_or(nix::sys::time::TimeSpec::new(0, 0));
+    ts.tv_sec() as u64 * crate::rt::clock::NS_PER_S + ts.tv_nsec() as u64
 }
 
 /// 1 µs buckets of a histogram in ns; bucket k holds [k, k+1) µs.
@@ -242,6 +280,8 @@ pub fn summary(r: &LatencyRun) -> String {
     format!(
         "T: 0 ({:5}) P:{:2} I:{} C:{:7} Min:{:7} Act:{:5} Avg:{:5} Max:{:8}\n\
          Percentiles (us): p50 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}\n\
+         Tick execution (us): p50 {:.1}  p99 {:.1}  max {:.1} ({:.1} % of the period)\n\
+         Tick CPU time (us):  p50 {:.1}  p99 {:.1}  max {:.1} ({:.1} % of the period)\n\
          Missed deadlines: {} of {} ticks\n\
          Loop: {}, memory {}, cpu {}, idle CPUs {}, {} channel(s), {} frames encoded\n",
         r.tid,
@@ -256,6 +296,14 @@ pub fn summary(r: &LatencyRun) -> String {
         us(s.p99_ns),
         us(s.p999_ns),
         us(s.max_ns),
+        us(r.exec_p50_ns),
+        us(r.exec_p99_ns),
+        us(r.exec_max_ns),
+        r.exec_max_ns as f64 / (f64::from(r.period_us) * 10.0),
+        us(r.cpu_p50_ns),
+        us(r.cpu_p99_ns),
+        us(r.cpu_max_ns),
+        r.cpu_max_ns as f64 / (f64::from(r.period_us) * 10.0),
         s.missed,
         s.ticks,
         match r.setup.scheduling {
@@ -292,6 +340,12 @@ pub fn json(r: &LatencyRun) -> serde_json::Value {
         "cpu_wake_latency_us": r.setup.cpu_wake_latency_us,
         "channels": r.channels,
         "histogram_us": r.histogram_us,
+        "exec_p50_us": us(r.exec_p50_ns),
+        "exec_p99_us": us(r.exec_p99_ns),
+        "exec_max_us": us(r.exec_max_ns),
+        "cpu_p50_us": us(r.cpu_p50_ns),
+        "cpu_p99_us": us(r.cpu_p99_ns),
+        "cpu_max_us": us(r.cpu_max_ns),
     })
 }
 
