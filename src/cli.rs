@@ -45,6 +45,9 @@ pub enum Command {
         /// Write an SVG plot here.
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// Write the predictions CSV here (the look-ahead of EPBE_Prediction every 10 ms; `-`: stdout).
+        #[arg(long)]
+        predictions: Option<PathBuf>,
     },
     /// The daemon: SocketCAN in, estimates out, 1 ms loop.
     Run {
@@ -77,6 +80,9 @@ pub enum Command {
         /// Write an SVG plot of the first channel here.
         #[arg(long)]
         plot: Option<PathBuf>,
+        /// Write the predictions CSV here: each channel's EPBE_Prediction look-ahead, one row per frame.
+        #[arg(long)]
+        predictions: Option<PathBuf>,
         /// Report residuals against a measured pressure, MESSAGE.SIGNAL
         /// (e.g. EPB_TestRig.TR_ChamberPressure).
         #[arg(long, value_name = "MESSAGE.SIGNAL")]

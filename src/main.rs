@@ -59,7 +59,7 @@ fn main() -> ExitCode {
 
 fn dispatch(command: Command) -> Result<(), CliError> {
     match command {
-        Command::Simulate { config, scenario, profile, set, csv, plot } => {
+        Command::Simulate { config, scenario, profile, set, csv, plot, predictions } => {
             service::simulate::run(&service::simulate::SimulateArgs {
                 config,
                 scenario,
@@ -67,15 +67,17 @@ fn dispatch(command: Command) -> Result<(), CliError> {
                 set,
                 csv,
                 plot,
+                predictions,
             })
         }
-        Command::Replay { config, input, output, csv, plot, measured, log } => {
+        Command::Replay { config, input, output, csv, plot, predictions, measured, log } => {
             let args = service::replay::ReplayArgs {
                 config,
                 input,
                 output,
                 csv,
                 plot,
+                predictions,
                 measured,
                 log: log.options(),
             };

@@ -112,6 +112,15 @@ pub struct LinkHealthSignals {
     pub dropped_inputs: SignalPlan,
 }
 
+/// EPBE_Prediction's signals (docs/model.md §11).
+#[derive(Clone, Debug)]
+pub struct PredictionSignals {
+    pub time_to_contact: SignalPlan,
+    pub time_to_release: SignalPlan,
+    pub time_to_settle: SignalPlan,
+    pub settled_clamp_force: SignalPlan,
+}
+
 /// One channel, compiled.
 #[derive(Clone, Debug)]
 pub struct ChannelPlan {
@@ -137,6 +146,8 @@ pub struct ChannelPlan {
     pub health: Option<(OutputMessage, HealthSignals)>,
     /// EPBE_LinkHealth, shared the same way; None when not configured.
     pub link_health: Option<(OutputMessage, LinkHealthSignals)>,
+    /// EPBE_Prediction, the channel's own; None when not configured.
+    pub prediction: Option<(OutputMessage, PredictionSignals)>,
     /// The bus the input is read from, an index into [`Plan::buses`].
     pub input_bus: usize,
     /// The buses the estimates are sent on, as a bit set over [`Plan::buses`].
@@ -152,6 +163,7 @@ impl ChannelPlan {
             Some(&self.mechanics.0),
             self.health.as_ref().map(|h| &h.0),
             self.link_health.as_ref().map(|h| &h.0),
+            self.prediction.as_ref().map(|h| &h.0),
         ]
         .into_iter()
         .flatten()
@@ -693,6 +705,32 @@ impl Plan {
                     }
                 }
             };
+            let prediction_name = match &s.prediction_message {
+                Some(name) if name.is_empty() => None,
+                Some(name) => Some(name.as_str()),
+                None => database.message("EPBE_Prediction").map(|_| "EPBE_Prediction"),
+            };
+            let prediction = match prediction_name {
+                None => None,
+                Some(name) => {
+                    let msg = message("prediction_message", name)?;
+                    Some((
+                        output("prediction_message", name, s.prediction_period_ms)?,
+                        PredictionSignals {
+                            time_to_contact: role(cfg, msg, "EPBE_TimeToContact", "_TimeToContact", &at)?,
+                            time_to_release: role(cfg, msg, "EPBE_TimeToRelease", "_TimeToRelease", &at)?,
+                            time_to_settle: role(cfg, msg, "EPBE_TimeToSettle", "_TimeToSettle", &at)?,
+                            settled_clamp_force: role(
+                                cfg,
+                                msg,
+                                "EPBE_SettledClampForce",
+                                "_SettledClampForce",
+                                &at,
+                            )?,
+                        },
+                    ))
+                }
+            };
             let model = Model::with_tick(&ch.model, f64::from(period_us) * 1e-6).map_err(|source| {
                 ConfigError::Model { file: cfg.origin.clone(), section: format!("{at} model"), source }
             })?;
@@ -718,6 +756,7 @@ impl Plan {
                 mechanics,
                 health,
                 link_health,
+                prediction,
                 input_bus,
                 output_buses,
             });
@@ -881,6 +920,12 @@ impl Plan {
             }
             if let Some((lm, ls)) = &c.link_health {
                 out(lm, &[&ls.dropped_frames, &ls.dropped_inputs]);
+            }
+            if let Some((pm, ps)) = &c.prediction {
+                out(
+                    pm,
+                    &[&ps.time_to_contact, &ps.time_to_release, &ps.time_to_settle, &ps.settled_clamp_force],
+                );
             }
             let _ = writeln!(o, "  model   ({} substeps per tick)", c.model.substeps());
             for (key, _) in crate::model::params::KEYS {
