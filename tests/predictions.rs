@@ -10,11 +10,14 @@ use epb_estimator::model::profile::{SCENARIOS, first_tick_at};
 use epb_estimator::model::{Model, ModelParams, State};
 use proptest::prelude::*;
 
+mod common;
+use common::states::{params, state};
+
 /// An event of the model's run: the first tick at which it happens with
 /// its threshold at the prediction's own definition (`at`), and the range
 /// it moves over when the threshold moves by the accuracy asked of the
-/// other quantities (20 N of clamp force, 100 Pa of settle band), so that
-/// a trajectory that just grazes a threshold (the chamber peaking 2 Pa
+/// other quantities (20 N of clamp force, 100 Pa of settle band or of the
+/// release pressure), so that a trajectory that just grazes a threshold (the chamber peaking 2 Pa
 /// outside the band) does not make the event an ill-posed coin toss.
 /// `None` is "not within the horizon".
 #[derive(Debug, Clone, Copy)]
@@ -47,7 +50,13 @@ fn truth(m: &Model, s: &State, p_kpa: f64) -> Truth {
         }
     };
     let (mut contact, mut contact_late) = (None, None);
-    let (mut release, mut release_early) = (None, None);
+    let (mut release, mut release_early, mut release_late) = (None, None, None);
+    // The chamber pressure at which the supply branch frees the pads
+    // (docs/model.md §5.3), and that threshold 100 Pa higher: a motion that
+    // only grazes it (the input within a few hundred pascals of it) frees
+    // the pads at an ill-posed instant, late on the exponential tail.
+    let d = m.derived();
+    let pg_release = (d.f_kpl_n - d.k_p * d.x_ct_m) / d.area_piston_m2 + d.hysteresis_pa;
     let mut last_outside = [None; 3];
     for k in 0..=ticks {
         let f = m.estimate(&y).clamp_force_n;
@@ -55,6 +64,11 @@ fn truth(m: &Model, s: &State, p_kpa: f64) -> Truth {
         first(&mut contact_late, k, f > FORCE_MARGIN_N);
         first(&mut release, k, f == 0.0);
         first(&mut release_early, k, f < FORCE_MARGIN_N);
+        first(
+            &mut release_late,
+            k,
+            f == 0.0 && (k == 0 || y.p_chamber_pa - d.p_atm_pa >= pg_release + BAND_MARGIN_PA),
+        );
         let off = (y.p_chamber_pa - p_epb).abs();
         for (i, band) in [SETTLE_BAND_PA, SETTLE_BAND_PA + BAND_MARGIN_PA, SETTLE_BAND_PA - BAND_MARGIN_PA]
             .into_iter()
@@ -76,7 +90,7 @@ fn truth(m: &Model, s: &State, p_kpa: f64) -> Truth {
     };
     Truth {
         contact: Event { at: secs(contact), earliest: secs(contact), latest: secs(contact_late) },
-        release: Event { at: secs(release), earliest: secs(release_early), latest: secs(release) },
+        release: Event { at: secs(release), earliest: secs(release_early), latest: secs(release_late) },
         settle: Event {
             at: settle(last_outside[0]),
             earliest: settle(last_outside[1]),
@@ -178,36 +192,6 @@ fn predictions_match_the_model_on_every_scenario() {
     );
 }
 
-/// Random parameter sets across the documented ranges, kept physical
-/// (as tests/model_properties.rs).
-fn params() -> impl Strategy<Value = ModelParams> {
-    (
-        (250.0..900.0f64, 0.05..0.95f64, 0.5..30.0f64, 6.0..16.0f64),
-        (1.0..50.0f64, 1.0..50.0f64, 100.0..300.0f64, 0.6..0.98f64),
-        (5.0..40.0f64, 1.1..3.0f64, 0.0..2000.0f64, 0.0..150.0f64),
-        (1.05..2.0f64,),
-    )
-        .prop_map(
-            |((th, ct_frac, len, dia), (a1, a2, ap, cd), (xct, xmax_ratio, kfb, h), (vol_ratio,))| {
-                let mut p = ModelParams::default();
-                p.threshold_kpa = th;
-                p.contact_kpa = th * ct_frac;
-                p.pipe_length_m = len;
-                p.pipe_diameter_mm = dia;
-                p.nozzle1_area_mm2 = a1;
-                p.nozzle2_area_mm2 = a2;
-                p.piston_area_cm2 = ap;
-                p.discharge_coefficient = cd;
-                p.free_stroke_mm = xct;
-                p.max_stroke_mm = xct * xmax_ratio;
-                p.brake_stiffness_kn_per_m = kfb;
-                p.hysteresis_kpa = h;
-                p.chamber_volume_l = vol_ratio * ap * 1e-4 * p.max_stroke_mm * 1e-3 * 1e3;
-                p
-            },
-        )
-}
-
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, .. ProptestConfig::default() })]
 
@@ -245,20 +229,6 @@ proptest! {
             .max(force_miss(a.force_n, b.force_n));
         prop_assume!(drift <= 0.5, "the model itself is not converged here");
         check(&m, &s, p).map_err(TestCaseError::fail)?;
-    }
-}
-
-/// A state at gauge pipe and chamber pressures (kPa) with the stroke at
-/// `band` (0 = release branch, 1 = supply branch) across the friction band.
-fn state(m: &Model, p_pipe_kpa: f64, p_c_kpa: f64, band: f64) -> State {
-    let d = m.derived();
-    let pg = p_c_kpa * 1e3;
-    let lo = epb_estimator::model::piston::x_release(d, pg).0;
-    let hi = epb_estimator::model::piston::x_release(d, pg - d.hysteresis_pa).0;
-    State {
-        p_pipe_pa: d.p_atm_pa + p_pipe_kpa * 1e3,
-        p_chamber_pa: d.p_atm_pa + pg,
-        x_m: lo + band * (hi - lo),
     }
 }
 
@@ -336,7 +306,9 @@ fn the_engine_sends_the_prediction_of_its_state() {
             counter += 1;
             engine.offer(0, &data[..n]).expect("a good frame");
         }
-        let due = engine.prediction_due(0);
+        // One channel: never short of budget, so on its schedule from the
+        // first input's tick (tick 0 before it).
+        let due = if k < 5 { k % 10 == 0 } else { (k - 5) % 10 == 0 };
         let expected = engine.predict(0);
         engine.step(LoopHealth::default(), &mut |_, f| {
             if f.id == 0x0CFF_3480 {
@@ -410,4 +382,113 @@ fn sixteen_channels_spread_their_predictions_over_the_period() {
     }
     assert_eq!(per_tick.values().sum::<usize>(), 16 * 20);
     assert!(per_tick.values().all(|&n| n <= 2), "{per_tick:?}");
+}
+
+/// Sixteen channels all in motion at once (the stiffest documented set,
+/// stepping 850 <-> 0 kPa): no tick takes more look-ahead steps than its
+/// budget, a look-ahead that does not fit is put off and counted, and every
+/// channel still gets one EPBE_Prediction per period on average, none more
+/// than a few ticks late.
+#[test]
+fn the_tick_budget_bounds_the_lookahead_and_loses_no_prediction() {
+    use epb_estimator::can::plan::Plan;
+    use epb_estimator::config::Config;
+    use epb_estimator::model::predict::MAX_STEPS;
+    use epb_estimator::service::engine::{Engine, LoopHealth, TICK_LOOKAHEAD_STEPS};
+
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sixteen-channels.toml");
+    let mut cfg =
+        Config::load_with_env(Some(&path), std::iter::empty()).expect("config/sixteen-channels.toml");
+    // The stiffest documented set (benches/tick.rs): the longest look-aheads.
+    for c in &mut cfg.channels {
+        c.model.pipe_length_m = 0.5;
+        c.model.pipe_diameter_mm = 6.0;
+        c.model.nozzle1_area_mm2 = 50.0;
+        c.model.nozzle2_area_mm2 = 50.0;
+    }
+    let mut engine = Engine::new(Plan::compile(&cfg).expect("plan"));
+    let n = engine.plan().channels.len();
+    assert!(
+        TICK_LOOKAHEAD_STEPS >= MAX_STEPS.max(epb_estimator::model::inverse::COMMAND_MAX_STEPS),
+        "the first look-ahead of a tick must always fit"
+    );
+    let mut frames = vec![Vec::new(); n];
+    let ticks = 4000u64;
+    for k in 0..ticks {
+        if k % 10 == 0 {
+            // Each channel its own phase, so that they move at different times too.
+            for ch in 0..n {
+                let p = if ((k + 37 * ch as u64) / 500).is_multiple_of(2) { 850.0 } else { 0.0 };
+                let mut data = [0u8; 64];
+                let len = engine.plan().channels[ch].input_frame(p, k / 10, &mut data);
+                engine.offer(ch, &data[..len]).expect("a good frame");
+            }
+        }
+        engine.step(LoopHealth::default(), &mut |ch, f| {
+            if f.id & !0xFF == 0x0CFF_3400 {
+                frames[ch].push(k);
+            }
+        });
+    }
+    eprintln!(
+        "16 channels in motion: at most {} look-ahead steps in a tick (budget {TICK_LOOKAHEAD_STEPS}), \
+         {} look-aheads put off",
+        engine.lookahead_steps_max(),
+        engine.lookahead_deferred()
+    );
+    assert!(engine.lookahead_steps_max() <= TICK_LOOKAHEAD_STEPS);
+    let frames_overloaded = overload(&cfg);
+    for (ch, f) in frames_overloaded.iter().enumerate() {
+        let worst_gap = f.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0);
+        assert!(
+            f.len() > 100 && worst_gap <= 40,
+            "overloaded, channel {ch}: {} frames, worst gap {worst_gap}",
+            f.len()
+        );
+    }
+    for (ch, f) in frames.iter().enumerate() {
+        let expected = (ticks / 10) as usize;
+        assert!(f.len() + 1 >= expected, "channel {ch}: {} of {expected} predictions", f.len());
+        let worst_gap = f.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0);
+        assert!(worst_gap <= 15, "channel {ch}: {worst_gap} ticks between two predictions");
+    }
+}
+
+/// The same sixteen channels with EPBE_Prediction every 2 ms: more
+/// look-ahead than any tick's budget holds. The budget still bounds every
+/// tick, the look-aheads put off are counted, and every channel still gets
+/// its turn (the frames each channel sent, by tick).
+fn overload(cfg: &epb_estimator::config::Config) -> Vec<Vec<u64>> {
+    use epb_estimator::can::plan::Plan;
+    use epb_estimator::service::engine::{Engine, LoopHealth, TICK_LOOKAHEAD_STEPS};
+    let mut cfg = cfg.clone();
+    for c in &mut cfg.channels {
+        c.section.prediction_period_ms = Some(2);
+    }
+    let mut engine = Engine::new(Plan::compile(&cfg).expect("plan"));
+    let n = engine.plan().channels.len();
+    let mut frames = vec![Vec::new(); n];
+    for k in 0..4000u64 {
+        if k % 10 == 0 {
+            for ch in 0..n {
+                let p = if (k / 500).is_multiple_of(2) { 850.0 } else { 0.0 };
+                let mut data = [0u8; 64];
+                let len = engine.plan().channels[ch].input_frame(p, k / 10, &mut data);
+                engine.offer(ch, &data[..len]).expect("a good frame");
+            }
+        }
+        engine.step(LoopHealth::default(), &mut |ch, f| {
+            if f.id & !0xFF == 0x0CFF_3400 {
+                frames[ch].push(k);
+            }
+        });
+    }
+    eprintln!(
+        "overloaded (every 2 ms, in step): at most {} look-ahead steps in a tick, {} put off",
+        engine.lookahead_steps_max(),
+        engine.lookahead_deferred()
+    );
+    assert!(engine.lookahead_steps_max() <= TICK_LOOKAHEAD_STEPS);
+    assert!(engine.lookahead_deferred() > 0, "the overload must put some look-aheads off");
+    frames
 }

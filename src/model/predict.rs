@@ -69,6 +69,18 @@ const MAX_STEP_S: f64 = 1.0;
 /// the cost whatever the state (the tests never come near it).
 pub const MAX_STEPS: u32 = 400;
 
+/// The accuracy a clamp force is held to (N): 2 % or 20 N, the larger.
+pub fn force_tolerance_n(f: f64) -> f64 {
+    (0.02 * f.abs()).max(20.0)
+}
+
+/// What a look-ahead computes: everything, or only the final stroke.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Goal {
+    Full,
+    SettleOnly,
+}
+
 /// What the model does from a state with the input held
 /// ([`Model::predict`]). Times are from the state's instant, in seconds,
 /// rounded up to the model's tick (the first tick at which it holds);
@@ -82,6 +94,9 @@ pub struct Prediction {
     /// Until the chamber is within [`SETTLE_BAND_PA`] of the delivery
     /// pressure and stays there (0 when it already is and will).
     pub time_to_settle_s: Option<f64>,
+    /// Until the clamp force is within [`force_tolerance_n`] of the target
+    /// of [`Model::predict_to_force`] and stays there (None without one).
+    pub time_to_force_s: Option<f64>,
     /// The clamp force at the end of the motion (or at the horizon) (N).
     pub settled_clamp_force_n: f64,
     /// The stroke at the end of the motion (m).
@@ -90,6 +105,9 @@ pub struct Prediction {
     pub converged: bool,
     /// Steps taken, rejected ones included (the cost).
     pub steps: u32,
+    /// The look-ahead ended (converged, or at the horizon) rather than
+    /// running out of steps.
+    pub complete: bool,
 }
 
 impl Model {
@@ -102,6 +120,50 @@ impl Model {
 
     /// As [`Model::predict`] with another horizon (s).
     pub fn predict_within(&self, s: &State, p_epb_kpa: f64, horizon_s: f64) -> Prediction {
+        self.look_ahead(s, p_epb_kpa, horizon_s, MAX_STEPS, Goal::Full, None)
+    }
+
+    /// As [`Model::predict`] within a budget of look-ahead steps: None when
+    /// `budget` (below [`MAX_STEPS`]) ran out before the look-ahead ended.
+    pub fn predict_budgeted(&self, s: &State, p_epb_kpa: f64, budget: u32) -> Option<Prediction> {
+        if budget >= MAX_STEPS {
+            return Some(self.predict(s, p_epb_kpa));
+        }
+        let p = self.look_ahead(s, p_epb_kpa, HORIZON_S, budget, Goal::Full, None);
+        p.complete.then_some(p)
+    }
+
+    /// As [`Model::predict`], and also the time until the clamp force is
+    /// within [`force_tolerance_n`] of `target_n` and stays there
+    /// ([`Prediction::time_to_force_s`]), at most `max_steps` steps.
+    pub fn predict_to_force(&self, s: &State, p_epb_kpa: f64, target_n: f64, max_steps: u32) -> Prediction {
+        self.look_ahead(s, p_epb_kpa, HORIZON_S, max_steps.min(MAX_STEPS), Goal::Full, Some(target_n))
+    }
+
+    /// The stroke the motion from `s` ends at with `p_epb_kpa` held, and the
+    /// steps it took (at most `max_steps`; `None` when they did not
+    /// suffice). Cheaper than [`Model::predict`]: once the delivery, pipe
+    /// and chamber pressures are in order (p_epb ≥ p_pipe ≥ p_c or
+    /// p_epb ≤ p_pipe ≤ p_c) they stay in order (the flow into each node
+    /// runs from the higher neighbour and no pressure can pass the one it
+    /// approaches), so the chamber moves monotonically to p_epb and the
+    /// play operator gives the final stroke at once, play(x, p_epb) (§5.3,
+    /// §12); only a chamber that still has to turn is integrated, up to
+    /// its turning point.
+    pub fn settled_stroke(&self, s: &State, p_epb_kpa: f64, max_steps: u32) -> Option<(f64, u32)> {
+        let p = self.look_ahead(s, p_epb_kpa, HORIZON_S, max_steps.min(MAX_STEPS), Goal::SettleOnly, None);
+        p.converged.then_some((p.settled_stroke_m, p.steps))
+    }
+
+    fn look_ahead(
+        &self,
+        s: &State,
+        p_epb_kpa: f64,
+        horizon_s: f64,
+        max_steps: u32,
+        goal: Goal,
+        target_n: Option<f64>,
+    ) -> Prediction {
         let d = self.derived();
         let p_epb = d.p_atm_pa + p_epb_kpa * 1e3;
         let pg_epb = p_epb - d.p_atm_pa;
@@ -111,6 +173,8 @@ impl Model {
         let pg_release = pg_contact + d.hysteresis_pa;
         let in_contact = |x: f64| clamp_force_n(d, x) > 0.0;
         let outside = |p_c: f64| (p_c - p_epb).abs() > SETTLE_BAND_PA;
+        let off_target =
+            |x: f64| target_n.is_some_and(|f| (clamp_force_n(d, x) - f).abs() > force_tolerance_n(f));
         // Which piece of the piecewise motion a state is on (§5.2–§5.3,
         // §6.3): the stroke's phase, whether it sits on the release or the
         // supply branch or inside the band, and the settle band.
@@ -137,20 +201,26 @@ impl Model {
                 on_release,
                 on_supply,
                 outside(y.p_chamber_pa),
+                off_target(y.x_m),
                 direction,
             )
         };
+        // In order: the chamber no longer turns (see `settled_stroke`).
+        let ordered = |y: &State| (p_epb - y.p_pipe_pa) * (y.p_pipe_pa - y.p_chamber_pa) >= 0.0;
 
         let mut y = *s;
         let mut t = 0.0;
         let mut contact = in_contact(y.x_m).then_some(0.0);
         let mut release = (!in_contact(y.x_m)).then_some(0.0);
         let mut settle = (!outside(y.p_chamber_pa)).then_some(0.0);
+        let mut on_force = (target_n.is_some() && !off_target(y.x_m)).then_some(0.0);
         let mut h = FIRST_STEP_S;
         let mut steps = 0u32;
         let mut converged = false;
-        while steps < MAX_STEPS {
-            if (y.p_chamber_pa - p_epb).abs() < CONVERGED_PA && (y.p_pipe_pa - p_epb).abs() < CONVERGED_PA {
+        while steps < max_steps {
+            if (y.p_chamber_pa - p_epb).abs() < CONVERGED_PA && (y.p_pipe_pa - p_epb).abs() < CONVERGED_PA
+                || goal == Goal::SettleOnly && ordered(&y)
+            {
                 converged = true;
                 break;
             }
@@ -205,6 +275,18 @@ impl Model {
                 }
                 (false, false) => {}
             }
+            if let Some(f) = target_n {
+                match (off_target(y.x_m), off_target(next.x_m)) {
+                    (_, true) => on_force = None,
+                    (true, false) => {
+                        let (f0, f1) = (clamp_force_n(d, y.x_m), clamp_force_n(d, next.x_m));
+                        let edge = if f1 > f { f + force_tolerance_n(f) } else { f - force_tolerance_n(f) };
+                        let frac = if f1 != f0 { ((edge - f0) / (f1 - f0)).clamp(0.0, 1.0) } else { 1.0 };
+                        on_force = Some(t + frac * h_try);
+                    }
+                    (false, false) => {}
+                }
+            }
             y = next;
             t += h_try;
         }
@@ -218,6 +300,16 @@ impl Model {
             if !in_contact(y.x_m) && release.is_none() {
                 release = Some(t);
             }
+            if target_n.is_some() {
+                if off_target(y.x_m) {
+                    on_force = None;
+                } else if on_force.is_none() {
+                    on_force = Some(t);
+                }
+            }
+        } else {
+            // Not over within the horizon: the force may still leave the band.
+            on_force = None;
         }
         let tick = self.tick_s();
         let to_tick = |v: Option<f64>| v.map(|t| ((t / tick - 1e-9).ceil().max(0.0)) * tick);
@@ -225,10 +317,12 @@ impl Model {
             time_to_contact_s: to_tick(contact),
             time_to_release_s: to_tick(release),
             time_to_settle_s: to_tick(settle),
+            time_to_force_s: to_tick(on_force),
             settled_clamp_force_n: clamp_force_n(d, y.x_m),
             settled_stroke_m: y.x_m,
             converged,
             steps,
+            complete: converged || t >= horizon_s,
         }
     }
 }

@@ -147,6 +147,14 @@ struct ChannelState {
     health_counter: u64,
     link_health_counter: u64,
     prediction_counter: u64,
+    /// EPBE_Prediction is due and not yet computed (the tick's look-ahead
+    /// budget ran out before it).
+    prediction_wanted: bool,
+    /// The look-ahead computed for this tick's EPBE_Prediction frame:
+    /// `Some(None)` is a frame of "not available" (input lost).
+    prediction_now: Option<Option<Prediction>>,
+    /// The newest EPBE_Prediction sent: its tick, input and look-ahead.
+    last_prediction: Option<(u64, f64, Option<Prediction>)>,
     /// Worst wake latency since this channel's previous EPBE_Health (ns).
     max_latency_ns: u64,
     /// The loop overran since the last current EPBE_Pressure frame.
@@ -173,6 +181,9 @@ impl ChannelState {
             health_counter: 0,
             link_health_counter: 0,
             prediction_counter: 0,
+            prediction_wanted: false,
+            prediction_now: None,
+            last_prediction: None,
             max_latency_ns: 0,
             overrun_pressure: false,
             anchor: 0,
@@ -180,11 +191,27 @@ impl ChannelState {
     }
 }
 
+/// Look-ahead steps (docs/model.md §11.3) one tick may take, all channels
+/// together: the bound on the look-ahead's share of a tick, whatever the
+/// number of channels. One look-ahead takes at most
+/// [`crate::model::predict::MAX_STEPS`] (400) steps and one inverse
+/// [`crate::model::inverse::COMMAND_MAX_STEPS`] (600), so the first of a
+/// tick always completes; one that would not fit into what is left is stopped,
+/// and goes first at the next tick (its frame a tick late, counted in
+/// [`Engine::lookahead_deferred`]).
+pub const TICK_LOOKAHEAD_STEPS: u32 = 600;
+
 /// Every channel of a [`Plan`], stepped together.
 pub struct Engine {
     plan: Plan,
     channels: Vec<ChannelState>,
     tick: u64,
+    /// The channel whose look-ahead goes first at the next tick.
+    lookahead_first: usize,
+    /// Look-ahead steps of the current tick, and the most of any tick.
+    lookahead_steps_max: u32,
+    /// Look-aheads put off to a later tick for want of budget.
+    lookahead_deferred: u64,
 }
 
 /// One channel's view at the current tick, before the step (for traces).
@@ -198,7 +225,76 @@ pub struct ChannelView {
 impl Engine {
     pub fn new(plan: Plan) -> Engine {
         let channels = plan.channels.iter().map(|_| ChannelState::new()).collect();
-        Engine { plan, channels, tick: 0 }
+        Engine { plan, channels, tick: 0, lookahead_first: 0, lookahead_steps_max: 0, lookahead_deferred: 0 }
+    }
+
+    /// The most look-ahead steps any tick took (at most
+    /// [`TICK_LOOKAHEAD_STEPS`]).
+    pub fn lookahead_steps_max(&self) -> u32 {
+        self.lookahead_steps_max
+    }
+
+    /// Look-aheads put off to a later tick because the tick's budget was
+    /// spent.
+    pub fn lookahead_deferred(&self) -> u64 {
+        self.lookahead_deferred
+    }
+
+    /// The newest EPBE_Prediction channel `ch` sent: its tick, the input it
+    /// held and the look-ahead (None: "not available", the input lost).
+    pub fn last_prediction(&self, ch: usize) -> Option<(u64, f64, Option<Prediction>)> {
+        self.channels.get(ch).and_then(|c| c.last_prediction)
+    }
+
+    /// The look-aheads of this tick: every channel whose EPBE_Prediction
+    /// is due is marked; then, from the one put off longest, each is
+    /// computed while the tick's budget lasts (see [`TICK_LOOKAHEAD_STEPS`]).
+    fn schedule_lookaheads(&mut self) {
+        let tick = self.tick;
+        let n = self.channels.len();
+        for (i, (plan, c)) in self.plan.channels.iter().zip(self.channels.iter_mut()).enumerate() {
+            c.prediction_now = None;
+            if let Some((msg, _)) = &plan.prediction {
+                let start = c.anchor + Engine::prediction_offset(i, msg.period_ticks);
+                if tick >= start && (tick - start).is_multiple_of(u64::from(msg.period_ticks)) {
+                    if c.prediction_wanted {
+                        // Still waiting since its last due tick: one frame
+                        // for both.
+                        self.lookahead_deferred += 1;
+                    }
+                    c.prediction_wanted = true;
+                }
+            }
+        }
+        let mut budget = TICK_LOOKAHEAD_STEPS;
+        for k in 0..n {
+            let i = (self.lookahead_first + k) % n;
+            let (plan, c) = (&self.plan.channels[i], &mut self.channels[i]);
+            if !c.prediction_wanted {
+                continue;
+            }
+            let (_, lost) = Engine::status(plan, c, tick);
+            let result = match (&c.state, lost) {
+                (Some(s), false) => match plan.model.predict_budgeted(s, c.input_kpa, budget) {
+                    Some(p) => {
+                        budget -= p.steps.min(budget);
+                        Some(p)
+                    }
+                    None => {
+                        // Spent: this one goes first at the next tick.
+                        budget = 0;
+                        self.lookahead_deferred += 1;
+                        self.lookahead_first = i;
+                        break;
+                    }
+                },
+                _ => None,
+            };
+            c.prediction_wanted = false;
+            c.prediction_now = Some(result);
+            self.lookahead_first = (i + 1) % n.max(1);
+        }
+        self.lookahead_steps_max = self.lookahead_steps_max.max(TICK_LOOKAHEAD_STEPS - budget);
     }
 
     pub fn plan(&self) -> &Plan {
@@ -331,19 +427,6 @@ impl Engine {
         (ch as u64) % u64::from(period_ticks.max(1))
     }
 
-    /// Whether channel `ch` sends its EPBE_Prediction at the current tick
-    /// (without one configured: at its EPBE_Pressure's cadence), for
-    /// `replay --predictions`.
-    pub fn prediction_due(&self, ch: usize) -> bool {
-        let (plan, c) = (&self.plan.channels[ch], &self.channels[ch]);
-        let (period, offset) = match &plan.prediction {
-            Some((m, _)) => (m.period_ticks, Engine::prediction_offset(ch, m.period_ticks)),
-            None => (plan.pressure.0.period_ticks, 0),
-        };
-        let start = c.anchor + offset;
-        self.tick >= start && (self.tick - start).is_multiple_of(u64::from(period))
-    }
-
     /// The look-ahead of channel `ch` from its state at the current tick
     /// with its input held (docs/model.md §11); None while the input is lost.
     pub fn predict(&self, ch: usize) -> Option<Prediction> {
@@ -358,6 +441,7 @@ impl Engine {
     /// Emits the frames due at the current tick, then steps every channel.
     pub fn step(&mut self, health: LoopHealth, sink: &mut impl FnMut(usize, &OutFrame)) {
         let tick = self.tick;
+        self.schedule_lookaheads();
         for (i, (plan, c)) in self.plan.channels.iter().zip(self.channels.iter_mut()).enumerate() {
             let (status, lost) = Engine::status(plan, c, tick);
             let estimate = if lost { None } else { c.state.as_ref().map(|s| plan.model.estimate(s)) };
@@ -421,24 +505,16 @@ impl Engine {
                 sink(i, &f);
             }
 
-            if let Some((msg, sig)) = &plan.prediction {
-                let offset = Engine::prediction_offset(i, msg.period_ticks);
-                let start = anchor + offset;
-                if tick >= start && (tick - start).is_multiple_of(u64::from(msg.period_ticks)) {
-                    let p = if lost {
-                        None
-                    } else {
-                        c.state.as_ref().map(|s| plan.model.predict(s, c.input_kpa))
-                    };
-                    let mut f = frame(msg);
-                    let ms = |t: Option<f64>| t.map(|t| t * 1e3);
-                    put(&sig.time_to_contact, p.and_then(|p| ms(p.time_to_contact_s)), &mut f.data);
-                    put(&sig.time_to_release, p.and_then(|p| ms(p.time_to_release_s)), &mut f.data);
-                    put(&sig.time_to_settle, p.and_then(|p| ms(p.time_to_settle_s)), &mut f.data);
-                    put(&sig.settled_clamp_force, p.map(|p| p.settled_clamp_force_n), &mut f.data);
-                    finish(msg, tick, &mut c.prediction_counter, &mut f);
-                    sink(i, &f);
-                }
+            if let (Some((msg, sig)), Some(p)) = (&plan.prediction, c.prediction_now.take()) {
+                let mut f = frame(msg);
+                let ms = |t: Option<f64>| t.map(|t| t * 1e3);
+                put(&sig.time_to_contact, p.and_then(|p| ms(p.time_to_contact_s)), &mut f.data);
+                put(&sig.time_to_release, p.and_then(|p| ms(p.time_to_release_s)), &mut f.data);
+                put(&sig.time_to_settle, p.and_then(|p| ms(p.time_to_settle_s)), &mut f.data);
+                put(&sig.settled_clamp_force, p.map(|p| p.settled_clamp_force_n), &mut f.data);
+                finish(msg, tick, &mut c.prediction_counter, &mut f);
+                c.last_prediction = Some((tick, c.input_kpa, p));
+                sink(i, &f);
             }
 
             // Step to t_k+1 with the held input; InputStale goes on from the

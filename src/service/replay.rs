@@ -512,6 +512,8 @@ fn step(
 struct TraceObserver {
     csv: Option<Box<dyn Write>>,
     predictions: Option<Box<dyn Write>>,
+    /// Per channel, the tick of the last prediction row written.
+    predictions_written: Vec<Option<u64>>,
     names: Vec<String>,
     t0: Option<u64>,
     plot: Option<PlotDecimators>,
@@ -529,13 +531,18 @@ impl Observer for TraceObserver {
             {
                 d.push(t_s, view.p_epb_kpa, view.estimate.as_ref(), view.status);
             }
+            // The EPBE_Prediction the previous step sent, at its own tick.
             if let Some(out) = self.predictions.as_mut()
                 && self.error.is_none()
-                && engine.prediction_due(ch)
-                && let Some(p) = engine.predict(ch)
-                && let Err(err) = trace::write_prediction_row(out, name, t_s, view.p_epb_kpa, &p)
+                && let Some((k, p_epb, Some(p))) = engine.last_prediction(ch)
+                && self.predictions_written.get(ch).is_none_or(|&w| w != Some(k))
             {
-                self.error = Some(err);
+                self.predictions_written[ch] = Some(k);
+                let back_us = (engine.tick() - k) * u64::from(engine.plan().period_us);
+                let t_k = t_s - back_us as f64 * 1e-6;
+                if let Err(err) = trace::write_prediction_row(out, name, t_k, p_epb, &p) {
+                    self.error = Some(err);
+                }
             }
             let Some(e) = view.estimate else { continue };
             if let Some(out) = self.csv.as_mut()
@@ -660,7 +667,9 @@ pub fn run(args: &ReplayArgs) -> Result<ReplaySummary, CliError> {
         None => None,
     };
     let plot = args.plot.as_ref().map(|_| PlotDecimators::new());
-    let mut observer = TraceObserver { csv, predictions, names, t0: None, plot, error: None };
+    let predictions_written = vec![None; names.len()];
+    let mut observer =
+        TraceObserver { csv, predictions, predictions_written, names, t0: None, plot, error: None };
     let mut output: Option<Box<dyn Write>> = match &args.output {
         Some(p) => Some(trace::create(p).map_err(io_err(p))?),
         None => None,

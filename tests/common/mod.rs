@@ -1,4 +1,6 @@
 pub mod oracle;
+#[allow(dead_code)]
+pub mod states;
 
 /// The runner that starts the crate's binary when cross-testing
 /// (scripts/cross: an aarch64 test suite under qemu-user, with no
