@@ -31,7 +31,7 @@ pub enum Command {
         config: Option<PathBuf>,
         /// A reference scenario (docs/model.md §9): full-release, partial-release, full-cycle,
         /// two-step, partial-cycle, full-release-long-pipe.
-        #[arg(long, conflicts_with = "profile", required_unless_present = "profile")]
+        #[arg(long, conflicts_with_all = ["profile", "controller"], required_unless_present_any = ["profile", "controller"])]
         scenario: Option<String>,
         /// A `t_s,p_epb_kpa` CSV of breakpoints, each held until the next.
         #[arg(long)]
@@ -48,6 +48,23 @@ pub enum Command {
         /// Write the predictions CSV here (the look-ahead of EPBE_Prediction every 10 ms; `-`: stdout).
         #[arg(long)]
         predictions: Option<PathBuf>,
+        /// Close the loop with a brake controller instead of a profile: `graduated` compares a
+        /// baseline (step the EPB to EPBE_PressureForForce and hold) with a predictive controller
+        /// (full rate, then hold when the look-ahead says the force will settle at the target).
+        #[arg(long, value_parser = ["graduated"], conflicts_with_all = ["profile", "predictions"], requires = "target_force")]
+        controller: Option<String>,
+        /// The clamp force the controller is asked for (N).
+        #[arg(long, value_name = "N", requires = "controller")]
+        target_force: Option<f64>,
+        /// Where the controller's runs start, at rest (kPa gauge).
+        #[arg(long, value_name = "KPA", default_value_t = 850.0, requires = "controller")]
+        from_kpa: f64,
+        /// What the EPB delivers when it fills at its full rate (kPa gauge).
+        #[arg(long, value_name = "KPA", default_value_t = 850.0, requires = "controller")]
+        supply_kpa: f64,
+        /// How often the predictive controller decides (ms): the rate of the estimator's frames.
+        #[arg(long, value_name = "MS", default_value_t = 10, requires = "controller")]
+        controller_period_ms: u32,
     },
     /// The daemon: SocketCAN in, estimates out, 1 ms loop.
     Run {

@@ -59,7 +59,28 @@ fn main() -> ExitCode {
 
 fn dispatch(command: Command) -> Result<(), CliError> {
     match command {
-        Command::Simulate { config, scenario, profile, set, csv, plot, predictions } => {
+        Command::Simulate {
+            config,
+            controller: Some(_),
+            target_force,
+            from_kpa,
+            supply_kpa,
+            controller_period_ms,
+            set,
+            csv,
+            plot,
+            ..
+        } => service::controller::simulate(&service::controller::ControllerArgs {
+            config,
+            set,
+            target_force_n: target_force.unwrap_or(0.0),
+            from_kpa,
+            supply_kpa,
+            period_ms: controller_period_ms,
+            csv,
+            plot,
+        }),
+        Command::Simulate { config, scenario, profile, set, csv, plot, predictions, .. } => {
             service::simulate::run(&service::simulate::SimulateArgs {
                 config,
                 scenario,

@@ -1,6 +1,7 @@
 //! The service: wires configuration, CAN and the loop into the commands.
 
 pub mod calibrate;
+pub mod controller;
 pub mod engine;
 #[cfg(feature = "fault-injection")]
 pub mod fault;
