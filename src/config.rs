@@ -275,6 +275,24 @@ pub struct ChannelSection {
     /// EPBE_Prediction (the look-ahead of docs/model.md §11). Unset: sent
     /// when the DBC has `EPBE_Prediction`; `""` turns it off.
     pub prediction_message: Option<String>,
+    /// A brake controller's clamp force request (`EPBC_Request`, docs/model.md
+    /// §12): with one named, the channel answers it in `command_message`.
+    /// Unset (the default): no request is read, no command is sent.
+    pub request_message: Option<String>,
+    /// Its signal (default: the one named `*_ClampForceRequest`).
+    pub request_signal: Option<String>,
+    /// With `input_match = "pgn"`: accept requests only from this J1939
+    /// source address.
+    pub request_source_address: Option<u8>,
+    /// Its checksum byte, CRC-8 SAE J1850 of every other byte (default: a
+    /// signal named `*_Checksum`, when the message has one; `""`: none).
+    pub request_checksum_signal: Option<String>,
+    /// A request older than this is no request (ms).
+    #[serde(default = "default_request_timeout")]
+    pub request_timeout_ms: u32,
+    /// The answer, `EPBE_Command` (default, when `request_message` is set).
+    pub command_message: Option<String>,
+    pub command_period_ms: Option<u32>,
     /// Rewrites the J1939 source address (low byte) of this channel's
     /// output IDs, so that several channels can share the DBC's messages.
     pub output_source_address: Option<u8>,
@@ -323,6 +341,11 @@ fn default_health_message() -> String {
 fn default_max_counter_step() -> u32 {
     3
 }
+
+fn default_request_timeout() -> u32 {
+    100
+}
+
 fn default_stale() -> u32 {
     100
 }
@@ -573,6 +596,8 @@ impl Config {
                 ("health_period_ms", section.health_period_ms),
                 ("link_health_period_ms", section.link_health_period_ms),
                 ("prediction_period_ms", section.prediction_period_ms),
+                ("command_period_ms", section.command_period_ms),
+                ("request_timeout_ms", Some(section.request_timeout_ms)),
             ] {
                 if p == Some(0) {
                     return Err(invalid(format!("{at}: {what} must be at least 1")));

@@ -121,6 +121,32 @@ pub struct PredictionSignals {
     pub settled_clamp_force: SignalPlan,
 }
 
+/// EPBE_Command's signals (docs/model.md §12).
+#[derive(Clone, Debug)]
+pub struct CommandSignals {
+    pub pressure: SignalPlan,
+    pub time_to_force: SignalPlan,
+    pub reach: SignalPlan,
+    pub branch: SignalPlan,
+    pub target: SignalPlan,
+}
+
+/// A channel's clamp force request input (`request_message`, docs/model.md
+/// §12), read from the channel's input bus.
+#[derive(Clone, Debug)]
+pub struct RequestPlan {
+    pub message: String,
+    pub route: InputRoute,
+    pub len: usize,
+    pub force: SignalPlan,
+    /// The byte holding its CRC-8 SAE J1850, when checked.
+    pub checksum_byte: Option<usize>,
+    /// A request older than this many ticks is no request.
+    pub timeout_ticks: u64,
+    /// The message's frame with unused bits set, for tests and `latency`.
+    pub template: Vec<u8>,
+}
+
 /// One channel, compiled.
 #[derive(Clone, Debug)]
 pub struct ChannelPlan {
@@ -148,6 +174,9 @@ pub struct ChannelPlan {
     pub link_health: Option<(OutputMessage, LinkHealthSignals)>,
     /// EPBE_Prediction, the channel's own; None when not configured.
     pub prediction: Option<(OutputMessage, PredictionSignals)>,
+    /// The clamp force request and its answer, EPBE_Command.
+    pub request: Option<RequestPlan>,
+    pub command: Option<(OutputMessage, CommandSignals)>,
     /// The bus the input is read from, an index into [`Plan::buses`].
     pub input_bus: usize,
     /// The buses the estimates are sent on, as a bit set over [`Plan::buses`].
@@ -164,6 +193,7 @@ impl ChannelPlan {
             self.health.as_ref().map(|h| &h.0),
             self.link_health.as_ref().map(|h| &h.0),
             self.prediction.as_ref().map(|h| &h.0),
+            self.command.as_ref().map(|h| &h.0),
         ]
         .into_iter()
         .flatten()
@@ -446,7 +476,9 @@ fn check_loop_guard(cfg: &Config, buses: &[String], channels: &[ChannelPlan]) ->
         for m in c.outputs() {
             let reach = reached(cfg, buses, m.buses);
             for (j, input) in channels.iter().enumerate() {
-                if reach & (1 << input.input_bus) == 0 || !input.route.matches(m.id, m.extended) {
+                let takes = input.route.matches(m.id, m.extended)
+                    || input.request.as_ref().is_some_and(|r| r.route.matches(m.id, m.extended));
+                if reach & (1 << input.input_bus) == 0 || !takes {
                     continue;
                 }
                 let bus = &buses[input.input_bus];
@@ -731,6 +763,84 @@ impl Plan {
                     ))
                 }
             };
+            let (request, command) = match &s.request_message {
+                None => (None, None),
+                Some(name) => {
+                    let msg = message("request_message", name)?;
+                    if msg.len > MAX_FRAME {
+                        return Err(invalid(
+                            cfg,
+                            format!("{at}: request_message {name} is {} bytes; classic CAN only", msg.len),
+                        ));
+                    }
+                    let force = match &s.request_signal {
+                        Some(sig) => msg.signal(sig).cloned().ok_or_else(|| {
+                            invalid(
+                                cfg,
+                                format!("{at}: request_signal = \"{sig}\" is not a signal of {name}"),
+                            )
+                        })?,
+                        None => role(cfg, msg, "EPBC_ClampForceRequest", "_ClampForceRequest", &at)?,
+                    };
+                    let checksum_byte = match s.request_checksum_signal.as_deref() {
+                        Some("") => None,
+                        Some(sig) => Some(
+                            msg.signal(sig).and_then(SignalPlan::first_byte_if_whole).ok_or_else(|| {
+                                invalid(
+                                    cfg,
+                                    format!(
+                                        "{at}: request_checksum_signal = \"{sig}\" is not a whole-byte signal of {name}"
+                                    ),
+                                )
+                            })?,
+                        ),
+                        None => msg
+                            .signals
+                            .iter()
+                            .find(|g| g.name().ends_with("_Checksum"))
+                            .and_then(SignalPlan::first_byte_if_whole),
+                    };
+                    if s.input_match == InputMatch::Pgn && !msg.extended {
+                        return Err(invalid(
+                            cfg,
+                            format!(
+                                "{at}: input_match = \"pgn\" needs a 29-bit request_message, {name} is 11-bit"
+                            ),
+                        ));
+                    }
+                    let request = RequestPlan {
+                        message: msg.name.clone(),
+                        route: InputRoute {
+                            id: msg.id,
+                            extended: msg.extended,
+                            by_pgn: s.input_match == InputMatch::Pgn,
+                            source_address: s.request_source_address,
+                        },
+                        len: msg.len,
+                        force,
+                        checksum_byte,
+                        timeout_ticks: ticks(s.request_timeout_ms),
+                        template: {
+                            let mut t = vec![0u8; msg.len];
+                            msg.init_frame(&mut t);
+                            t
+                        },
+                    };
+                    let cname = s.command_message.as_deref().unwrap_or("EPBE_Command");
+                    let c_msg = message("command_message", cname)?;
+                    let command = (
+                        output("command_message", cname, s.command_period_ms)?,
+                        CommandSignals {
+                            pressure: role(cfg, c_msg, "EPBE_PressureForForce", "_PressureForForce", &at)?,
+                            time_to_force: role(cfg, c_msg, "EPBE_TimeToForce", "_TimeToForce", &at)?,
+                            reach: role(cfg, c_msg, "EPBE_ForceReach", "_ForceReach", &at)?,
+                            branch: role(cfg, c_msg, "EPBE_CommandBranch", "_CommandBranch", &at)?,
+                            target: role(cfg, c_msg, "EPBE_TargetForce", "_TargetForce", &at)?,
+                        },
+                    );
+                    (Some(request), Some(command))
+                }
+            };
             let model = Model::with_tick(&ch.model, f64::from(period_us) * 1e-6).map_err(|source| {
                 ConfigError::Model { file: cfg.origin.clone(), section: format!("{at} model"), source }
             })?;
@@ -757,6 +867,8 @@ impl Plan {
                 health,
                 link_health,
                 prediction,
+                request,
+                command,
                 input_bus,
                 output_buses,
             });
@@ -776,6 +888,17 @@ impl Plan {
             config_origin: cfg.origin.clone(),
             warnings,
         })
+    }
+
+    /// The channels whose clamp force request this frame is, in channel
+    /// order.
+    #[inline]
+    pub fn request_routes(&self, id: u32, extended: bool) -> impl Iterator<Item = usize> + '_ {
+        self.channels
+            .iter()
+            .enumerate()
+            .filter(move |(_, c)| c.request.as_ref().is_some_and(|r| r.route.matches(id, extended)))
+            .map(|(i, _)| i)
     }
 
     /// The channels whose input this frame is, in channel order.
@@ -815,6 +938,16 @@ impl Plan {
                     if c.route.extended { " (29-bit)" } else { " (11-bit)" }
                 );
                 reads = true;
+                if let Some(r) = &c.request {
+                    let (id, mask) = r.route.filter();
+                    let _ = writeln!(
+                        o,
+                        "  reads   {} for channel {}: kernel filter 0x{id:08X}/0x{mask:08X}{}",
+                        r.message,
+                        c.name,
+                        if r.route.extended { " (29-bit)" } else { " (11-bit)" }
+                    );
+                }
             }
             if !reads {
                 let _ = writeln!(o, "  reads   nothing (output only: its receive socket is not opened)");
@@ -867,6 +1000,20 @@ impl Plan {
             );
             let _ = writeln!(o, "          {}", sig(&c.input));
             let _ = writeln!(o, "          {} {}", c.input.kind_name(), c.input.describe_condition());
+            if let Some(r) = &c.request {
+                let _ = writeln!(
+                    o,
+                    "  request {} 0x{:08X} matched by {}{}: {}, checksum {}, used for {} ticks; answered in {}",
+                    r.message,
+                    r.route.id,
+                    if r.route.by_pgn { format!("PGN 0x{:05X}", j1939_pgn(r.route.id)) } else { "ID".into() },
+                    r.route.source_address.map_or(String::new(), |sa| format!(" from SA 0x{sa:02X}")),
+                    sig(&r.force),
+                    r.checksum_byte.map_or("not checked".into(), |b| format!("CRC-8 SAE J1850 in byte {b}")),
+                    r.timeout_ticks,
+                    c.command.as_ref().map_or("", |m| m.0.name.as_str()),
+                );
+            }
             match &c.integrity.counter {
                 Some((s, step)) => {
                     let _ = writeln!(

@@ -23,10 +23,11 @@ pub fn input_filters(plan: &Plan, bus: usize) -> Vec<CanFilter> {
     plan.channels
         .iter()
         .filter(|c| c.input_bus == bus)
-        .map(|c| {
-            let (id, mask) = c.route.filter();
+        .flat_map(|c| std::iter::once(&c.route).chain(c.request.as_ref().map(|r| &r.route)))
+        .map(|route| {
+            let (id, mask) = route.filter();
             let flags = libc::CAN_EFF_FLAG | libc::CAN_RTR_FLAG;
-            if c.route.extended {
+            if route.extended {
                 CanFilter::new(id | libc::CAN_EFF_FLAG, mask | flags)
             } else {
                 CanFilter::new(id, mask | flags)

@@ -101,18 +101,35 @@ impl Model {
     /// `p_now_kpa` deciding the branch (see the module documentation). Pure,
     /// no allocation, at most [`COMMAND_MAX_STEPS`] look-ahead steps.
     pub fn command_for_force(&self, s: &State, p_now_kpa: f64, request_n: f64) -> Command {
+        self.command_within(s, p_now_kpa, request_n, COMMAND_MAX_STEPS)
+            .expect("a command always completes within COMMAND_MAX_STEPS")
+    }
+
+    /// As [`Model::command_for_force`] within `budget` look-ahead steps:
+    /// the same command when it completes, None when `budget` (below
+    /// [`COMMAND_MAX_STEPS`]) ran out first.
+    pub fn command_within(&self, s: &State, p_now_kpa: f64, request_n: f64, budget: u32) -> Option<Command> {
         let d = *self.derived();
-        let mut budget = COMMAND_MAX_STEPS - MAX_STEPS;
-        let settled = |pg_pa: f64, budget: &mut u32| {
-            let (x, steps) = self.settled_stroke(s, pg_pa * 1e-3, *budget)?;
+        let full = budget >= COMMAND_MAX_STEPS;
+        let newton = COMMAND_MAX_STEPS - MAX_STEPS;
+        let mut budget_left = newton.min(budget);
+        let budget_total = budget.min(COMMAND_MAX_STEPS);
+        let mut ran_out = false;
+        let mut settled = |pg_pa: f64, budget: &mut u32| {
+            let r = self.settled_stroke(s, pg_pa * 1e-3, *budget);
+            if r.is_none() {
+                ran_out = true;
+            }
+            let (x, steps) = r?;
             *budget -= steps;
             Some(clamp_force_n(&d, x))
         };
+        let budget = &mut budget_left;
         let f_max = self.max_clamp_force_n();
         let target = request_n.clamp(0.0, f_max);
         let above = request_n > f_max + 0.5;
         let tol = force_tolerance_n(target);
-        let f_now = settled(p_now_kpa * 1e3, &mut budget).unwrap_or_else(|| clamp_force_n(&d, s.x_m));
+        let f_now = settled(p_now_kpa * 1e3, budget).unwrap_or_else(|| clamp_force_n(&d, s.x_m));
         let branch = if (target - f_now).abs() <= 0.5 {
             Branch::Hold
         } else if target > f_now {
@@ -140,7 +157,7 @@ impl Model {
         let slope = d.k_fb * d.area_piston_m2 / (d.k_p + d.k_fb);
         if branch != Branch::Hold {
             for _ in 0..ITERATIONS {
-                let Some(f) = settled(pg, &mut budget) else { break };
+                let Some(f) = settled(pg, budget) else { break };
                 let stuck = (f - f_got).abs() < 0.5;
                 f_got = f;
                 let miss = f - target;
@@ -163,9 +180,15 @@ impl Model {
         } else {
             Reach::InReach
         };
-        let used = COMMAND_MAX_STEPS - MAX_STEPS - budget;
-        let prediction = self.predict_to_force(s, pg * 1e-3, target, MAX_STEPS);
-        Command {
+        let used = newton.min(budget_total) - *budget;
+        if ran_out && !full {
+            return None;
+        }
+        let prediction = self.predict_to_force(s, pg * 1e-3, target, budget_total - used);
+        if !prediction.complete && !full {
+            return None;
+        }
+        Some(Command {
             pressure_kpa: pg * 1e-3,
             branch,
             reach,
@@ -173,6 +196,6 @@ impl Model {
             settled_force_n: if f_got.is_nan() { prediction.settled_clamp_force_n } else { f_got },
             time_to_force_s: prediction.time_to_force_s,
             steps: used + prediction.steps,
-        }
+        })
     }
 }

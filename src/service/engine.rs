@@ -14,6 +14,7 @@
 
 use crate::can::codec::{DecodeFault, SignalPlan, crc8_j1850};
 use crate::can::plan::{ChannelPlan, MAX_FRAME, OutputMessage, Plan};
+use crate::model::inverse::Command;
 use crate::model::predict::Prediction;
 use crate::model::{Estimate, Phase, State};
 
@@ -155,6 +156,17 @@ struct ChannelState {
     prediction_now: Option<Option<Prediction>>,
     /// The newest EPBE_Prediction sent: its tick, input and look-ahead.
     last_prediction: Option<(u64, f64, Option<Prediction>)>,
+    /// The newest clamp force request (N) and the tick it came at; None
+    /// after a "not available" request.
+    request: Option<(f64, u64)>,
+    command_counter: u64,
+    /// EPBE_Command is due and not yet computed.
+    command_wanted: bool,
+    /// The command computed for this tick's EPBE_Command frame: `Some(None)`
+    /// is a frame of "not available" (no fresh request, no estimate).
+    command_now: Option<Option<Command>>,
+    /// The newest EPBE_Command sent: its tick and command.
+    last_command: Option<(u64, Option<Command>)>,
     /// Worst wake latency since this channel's previous EPBE_Health (ns).
     max_latency_ns: u64,
     /// The loop overran since the last current EPBE_Pressure frame.
@@ -184,6 +196,11 @@ impl ChannelState {
             prediction_wanted: false,
             prediction_now: None,
             last_prediction: None,
+            request: None,
+            command_counter: 0,
+            command_wanted: false,
+            command_now: None,
+            last_command: None,
             max_latency_ns: 0,
             overrun_pressure: false,
             anchor: 0,
@@ -246,6 +263,55 @@ impl Engine {
         self.channels.get(ch).and_then(|c| c.last_prediction)
     }
 
+    /// The newest EPBE_Command channel `ch` sent: its tick and command
+    /// (None: "not available").
+    pub fn last_command(&self, ch: usize) -> Option<(u64, Option<Command>)> {
+        self.channels.get(ch).and_then(|c| c.last_command)
+    }
+
+    /// Offers a clamp force request frame of channel `ch` at the current
+    /// tick (docs/model.md §12): its length, its checksum, the value. A
+    /// rejected frame counts in EPBE_RejectedFrames and is never used; it
+    /// leaves the estimate's status alone (the estimate does not depend on
+    /// it). A "not available" value withdraws the request.
+    pub fn offer_request(&mut self, ch: usize, data: &[u8]) -> Result<(), Reject> {
+        let tick = self.tick;
+        let (Some(plan), Some(c)) = (self.plan.channels.get(ch), self.channels.get_mut(ch)) else {
+            return Err(Reject::WrongLength);
+        };
+        let Some(r) = &plan.request else { return Err(Reject::WrongLength) };
+        let checked = if data.len() != r.len {
+            Err(Reject::WrongLength)
+        } else if r.checksum_byte.is_some_and(|b| data[b] != crate::can::codec::crc8_j1850_without(data, b)) {
+            Err(Reject::Checksum)
+        } else {
+            match r.force.decode_checked(data) {
+                Ok(v) if v.is_finite() && v >= 0.0 => Ok(Some(v)),
+                Ok(_) => Err(Reject::OutsideValidRange),
+                Err(DecodeFault::NotAvailable) => Ok(None),
+                Err(f) => Err(Reject::Decode(f)),
+            }
+        };
+        match checked {
+            Ok(v) => {
+                c.request = v.map(|v| (v, tick));
+                Ok(())
+            }
+            Err(e) => {
+                c.rejected = c.rejected.saturating_add(1);
+                Err(e)
+            }
+        }
+    }
+
+    /// Request frames the receiver rejected (wrong length or checksum):
+    /// counted in EPBE_RejectedFrames, the estimate's status untouched.
+    pub fn note_request_rejected(&mut self, ch: usize, n: u64) {
+        if let Some(c) = self.channels.get_mut(ch) {
+            c.rejected = c.rejected.saturating_add(n);
+        }
+    }
+
     /// The look-aheads of this tick: every channel whose EPBE_Prediction
     /// is due is marked; then, from the one put off longest, each is
     /// computed while the tick's budget lasts (see [`TICK_LOOKAHEAD_STEPS`]).
@@ -254,6 +320,18 @@ impl Engine {
         let n = self.channels.len();
         for (i, (plan, c)) in self.plan.channels.iter().zip(self.channels.iter_mut()).enumerate() {
             c.prediction_now = None;
+            c.command_now = None;
+            if let Some((msg, _)) = &plan.command {
+                // Half a period after the channel's prediction.
+                let offset = Engine::prediction_offset(i, msg.period_ticks) + u64::from(msg.period_ticks / 2);
+                let start = c.anchor + offset % u64::from(msg.period_ticks.max(1));
+                if tick >= start && (tick - start).is_multiple_of(u64::from(msg.period_ticks)) {
+                    if c.command_wanted {
+                        self.lookahead_deferred += 1;
+                    }
+                    c.command_wanted = true;
+                }
+            }
             if let Some((msg, _)) = &plan.prediction {
                 let start = c.anchor + Engine::prediction_offset(i, msg.period_ticks);
                 if tick >= start && (tick - start).is_multiple_of(u64::from(msg.period_ticks)) {
@@ -270,10 +348,35 @@ impl Engine {
         for k in 0..n {
             let i = (self.lookahead_first + k) % n;
             let (plan, c) = (&self.plan.channels[i], &mut self.channels[i]);
+            let (_, lost) = Engine::status(plan, c, tick);
+            if c.command_wanted {
+                let request = c.request.filter(|&(_, at)| {
+                    plan.request.as_ref().is_some_and(|r| tick.saturating_sub(at) <= r.timeout_ticks)
+                });
+                let result = match (&c.state, lost, request) {
+                    (Some(s), false, Some((force, _))) => {
+                        match plan.model.command_within(s, c.input_kpa, force, budget) {
+                            Some(cmd) => {
+                                budget -= cmd.steps.min(budget);
+                                Some(cmd)
+                            }
+                            None => {
+                                budget = 0;
+                                self.lookahead_deferred += 1;
+                                self.lookahead_first = i;
+                                break;
+                            }
+                        }
+                    }
+                    _ => None,
+                };
+                c.command_wanted = false;
+                c.command_now = Some(result);
+                self.lookahead_first = (i + 1) % n.max(1);
+            }
             if !c.prediction_wanted {
                 continue;
             }
-            let (_, lost) = Engine::status(plan, c, tick);
             let result = match (&c.state, lost) {
                 (Some(s), false) => match plan.model.predict_budgeted(s, c.input_kpa, budget) {
                     Some(p) => {
@@ -514,6 +617,17 @@ impl Engine {
                 put(&sig.settled_clamp_force, p.map(|p| p.settled_clamp_force_n), &mut f.data);
                 finish(msg, tick, &mut c.prediction_counter, &mut f);
                 c.last_prediction = Some((tick, c.input_kpa, p));
+                sink(i, &f);
+            }
+            if let (Some((msg, sig)), Some(cmd)) = (&plan.command, c.command_now.take()) {
+                let mut f = frame(msg);
+                put(&sig.pressure, cmd.map(|c| c.pressure_kpa), &mut f.data);
+                put(&sig.time_to_force, cmd.and_then(|c| c.time_to_force_s.map(|t| t * 1e3)), &mut f.data);
+                sig.reach.encode_raw(cmd.map_or(3, |c| c.reach as u64), &mut f.data);
+                sig.branch.encode_raw(cmd.map_or(3, |c| c.branch as u64), &mut f.data);
+                put(&sig.target, cmd.map(|c| c.target_n), &mut f.data);
+                finish(msg, tick, &mut c.command_counter, &mut f);
+                c.last_command = Some((tick, cmd));
                 sink(i, &f);
             }
 

@@ -390,6 +390,17 @@ pub fn replay_log<R: BufRead>(
             step(&mut engine, start, period_us, devices, out, observer, &mut summary, &mut write_error);
         }
         observer.frame(&frame, engine.tick());
+        // A brake controller's clamp force request (docs/model.md §12), by
+        // the same rule as run's receive thread.
+        for ch in 0..engine.plan().channels.len() {
+            let c = &engine.plan().channels[ch];
+            if on & (1 << c.input_bus) != 0
+                && c.request.as_ref().is_some_and(|r| r.route.matches(frame.id, frame.extended))
+                && engine.offer_request(ch, frame.payload()).is_err()
+            {
+                summary.rejected += 1;
+            }
+        }
         if routed {
             summary.input_frames += 1;
             // The channels whose input this is, by the same InputRoute::matches

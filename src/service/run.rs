@@ -323,8 +323,12 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
 /// steps the engine, and hands the frames out with their expiry time.
 pub struct LoopBody {
     engine: Engine,
+    /// One per channel's input, then one per channel's clamp force request
+    /// ([`slot_map`]).
     slots: Vec<triple_buffer::Output<InputWindow>>,
-    /// Per channel, the sequence number of the newest frame applied, and
+    /// Per slot: its channel, and whether it carries the request.
+    slot_channel: Vec<(usize, bool)>,
+    /// Per slot, the sequence number of the newest frame applied, and
     /// the receiver's reject count taken so far.
     applied: Vec<u64>,
     rejected_taken: Vec<u64>,
@@ -366,16 +370,18 @@ impl LoopBody {
         base_ns: u64,
         realtime_offset_ns: i128,
     ) -> (LoopBody, LoopPorts) {
+        let slot_channel = slot_map(plan);
         let (slot_in, slot_out): (Vec<_>, Vec<_>) =
-            plan.channels.iter().map(|_| triple_buffer::triple_buffer(&InputWindow::default())).unzip();
+            slot_channel.iter().map(|_| triple_buffer::triple_buffer(&InputWindow::default())).unzip();
         let (out_tx, out) = rtrb::RingBuffer::<TxFrame>::new(OUT_RING);
         let (rec_tx, records) = rtrb::RingBuffer::<Recorded>::new(RECORD_RING);
         let counters = Arc::new(Counters::default());
         let body = LoopBody {
             engine: Engine::new(plan.clone()),
             slots: slot_out,
-            applied: vec![0; plan.channels.len()],
-            rejected_taken: vec![0; plan.channels.len()],
+            applied: vec![0; slot_channel.len()],
+            rejected_taken: vec![0; slot_channel.len()],
+            slot_channel,
             base_ns,
             period_ns: u64::from(plan.period_us) * 1000,
             overrun_after_ns: u64::from(overrun_after_us) * 1000,
@@ -419,17 +425,22 @@ impl LoopBody {
         let t_ns = self.base_ns + tick.index * self.period_ns;
         // The same tick on the wall clock, for the record.
         let t_us = ((i128::from(t_ns) + self.realtime_offset_ns).max(0) / 1000) as u64;
-        for (ch, out) in self.slots.iter_mut().enumerate() {
+        for (slot, out) in self.slots.iter_mut().enumerate() {
+            let (ch, is_request) = self.slot_channel[slot];
             let bus = self.engine.plan().channels[ch].input_bus as u8;
             out.update();
             let window = out.output_buffer();
             // Frames the receiver rejected (length, checksum): counted at
             // the tick that sees them (and recorded with it), so that a
             // flood that never pauses is counted as it comes.
-            if window.rejected > self.rejected_taken[ch] {
-                let n = window.rejected - self.rejected_taken[ch];
-                self.rejected_taken[ch] = window.rejected;
-                self.engine.note_rejected(ch, n);
+            if window.rejected > self.rejected_taken[slot] {
+                let n = window.rejected - self.rejected_taken[slot];
+                self.rejected_taken[slot] = window.rejected;
+                if is_request {
+                    self.engine.note_request_rejected(ch, n);
+                } else {
+                    self.engine.note_rejected(ch, n);
+                }
                 counters.inputs_rejected.fetch_add(n, Ordering::Relaxed);
                 // Recorded as frames of this tick, so that a replay of the
                 // record rejects them on the same tick (up to the few kept).
@@ -438,8 +449,8 @@ impl LoopBody {
                     record(&mut self.rec_tx, t_us, bus, s, counters);
                 }
             }
-            let applied = &mut self.applied[ch];
-            // Sequence numbers are per channel: a gap before the oldest
+            let applied = &mut self.applied[slot];
+            // Sequence numbers are per slot: a gap before the oldest
             // sample not yet applied is frames the window lost before the
             // loop could take them.
             if let Some(first) = window.samples[..window.len].iter().find(|s| s.seq > *applied)
@@ -460,6 +471,13 @@ impl LoopBody {
                     break;
                 }
                 *applied = s.seq;
+                if is_request {
+                    if self.engine.offer_request(ch, &s.data[..usize::from(s.len)]).is_err() {
+                        counters.inputs_rejected.fetch_add(1, Ordering::Relaxed);
+                    }
+                    record(&mut self.rec_tx, t_us, bus, s, counters);
+                    continue;
+                }
                 let lost_before = self.engine.lost_inputs(ch);
                 if self.engine.offer(ch, &s.data[..usize::from(s.len)]).is_err() {
                     counters.inputs_rejected.fetch_add(1, Ordering::Relaxed);
@@ -564,23 +582,55 @@ pub struct InputPublisher {
     windows: Vec<InputWindow>,
     slots: Vec<triple_buffer::Input<InputWindow>>,
     seqs: Vec<u64>,
-    /// Per channel, the input's length and checksum byte: the checks that
+    /// Per slot, the frame's length and checksum byte: the checks that
     /// need no state, made here so that bad frames never crowd the window.
     checks: Vec<(usize, Option<usize>)>,
+    /// Per channel, the slot of its clamp force request, if it reads one.
+    request_slot: Vec<Option<usize>>,
+}
+
+/// The slots of the input handover: each channel's input, in channel
+/// order, then each channel's clamp force request (docs/model.md §12).
+fn slot_map(plan: &Plan) -> Vec<(usize, bool)> {
+    let inputs = (0..plan.channels.len()).map(|ch| (ch, false));
+    let requests =
+        plan.channels.iter().enumerate().filter(|(_, c)| c.request.is_some()).map(|(ch, _)| (ch, true));
+    inputs.chain(requests).collect()
 }
 
 impl InputPublisher {
     fn new(plan: &Plan, slots: Vec<triple_buffer::Input<InputWindow>>) -> InputPublisher {
-        let checks = plan
-            .channels
+        let map = slot_map(plan);
+        let checks = map
             .iter()
-            .map(|c| (c.input_len, c.integrity.checksum.as_ref().map(|(_, b)| *b)))
+            .map(|&(ch, is_request)| {
+                let c = &plan.channels[ch];
+                match (&c.request, is_request) {
+                    (Some(r), true) => (r.len, r.checksum_byte),
+                    _ => (c.input_len, c.integrity.checksum.as_ref().map(|(_, b)| *b)),
+                }
+            })
             .collect();
+        let mut request_slot = vec![None; plan.channels.len()];
+        for (slot, &(ch, is_request)) in map.iter().enumerate() {
+            if is_request {
+                request_slot[ch] = Some(slot);
+            }
+        }
         InputPublisher {
             windows: vec![InputWindow::default(); slots.len()],
             seqs: vec![0; slots.len()],
             slots,
             checks,
+            request_slot,
+        }
+    }
+
+    /// Publishes a clamp force request frame of channel `ch`, as
+    /// [`InputPublisher::publish`] does an input.
+    pub fn publish_request(&mut self, ch: usize, rx_ns: u64, id: u32, extended: bool, payload: &[u8]) {
+        if let Some(Some(slot)) = self.request_slot.get(ch).copied() {
+            self.publish(slot, rx_ns, id, extended, payload);
         }
     }
 
@@ -1066,6 +1116,11 @@ fn on_frame(
     for ch in plan.routes(id, extended) {
         if plan.channels[ch].input_bus == bus {
             publisher.publish(ch, rx_ns, id, extended, data);
+        }
+    }
+    for ch in plan.request_routes(id, extended) {
+        if plan.channels[ch].input_bus == bus {
+            publisher.publish_request(ch, rx_ns, id, extended, data);
         }
     }
 }
