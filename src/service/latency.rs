@@ -28,7 +28,7 @@ use crate::config::Config;
 use crate::error::CliError;
 use crate::rt::{LatencySnapshot, LoopShared, LoopThread, LoopTick, Scheduling, ThreadSetup};
 use crate::service::config_error;
-use crate::service::engine::{Engine, LoopHealth, Status};
+use crate::service::engine::{Engine, LoopHealth, Status, TICK_LOOKAHEAD_STEPS};
 
 /// Arguments of `latency`.
 #[derive(Clone, Debug)]
@@ -78,6 +78,11 @@ pub struct LatencyRun {
     /// the work itself, without the time the thread was preempted.
     pub cpu_p50_ns: u64,
     pub cpu_p99_ns: u64,
+    /// The most look-ahead steps (predictions and commands) of any tick,
+    /// of at most [`TICK_LOOKAHEAD_STEPS`], and the look-aheads put off to
+    /// a later tick for want of budget.
+    pub lookahead_steps_max: u32,
+    pub lookahead_deferred: u64,
     pub cpu_max_ns: u64,
 }
 
@@ -147,6 +152,8 @@ pub fn measure(cfg: &Config, seconds: f64) -> Result<LatencyRun, CliError> {
         cpu_p50_ns: load.cpu.value_at_quantile(0.5),
         cpu_p99_ns: load.cpu.value_at_quantile(0.99),
         cpu_max_ns: load.cpu.max(),
+        lookahead_steps_max: load.engine().lookahead_steps_max(),
+        lookahead_deferred: load.engine().lookahead_deferred(),
     })
 }
 
@@ -219,6 +226,24 @@ impl SyntheticLoad {
                 let mut frame = [0u8; crate::can::codec::MAX_PAYLOAD];
                 let len = self.engine.plan().channels[ch].input_frame(p_kpa, counter, &mut frame);
                 let _ = self.engine.offer(ch, &frame[..len]);
+                // A brake controller asking for a graduated force, where
+                // the channel reads one: 1000 N and 3000 N in turn, every 1 s.
+                if let Some(r) = &self.engine.plan().channels[ch].request {
+                    let force = if (tick.index / (1000 * self.ticks_per_input / 10).max(1)).is_multiple_of(2)
+                    {
+                        1000.0
+                    } else {
+                        3000.0
+                    };
+                    let mut f = [0u8; crate::can::codec::MAX_PAYLOAD];
+                    let n = r.template.len().min(f.len());
+                    f[..n].copy_from_slice(&r.template[..n]);
+                    r.force.encode(force, &mut f[..n]);
+                    if let Some(b) = r.checksum_byte {
+                        f[b] = crate::can::codec::crc8_j1850_without(&f[..n], b);
+                    }
+                    let _ = self.engine.offer_request(ch, &f[..n]);
+                }
             }
         }
         // The same health bookkeeping as `run`: the engine keeps the worst
@@ -282,6 +307,7 @@ pub fn summary(r: &LatencyRun) -> String {
          Percentiles (us): p50 {:.1}  p99 {:.1}  p99.9 {:.1}  max {:.1}\n\
          Tick execution (us): p50 {:.1}  p99 {:.1}  max {:.1} ({:.1} % of the period)\n\
          Tick CPU time (us):  p50 {:.1}  p99 {:.1}  max {:.1} ({:.1} % of the period)\n\
+         Look-ahead: at most {} of {} steps in a tick, {} put off to a later tick\n\
          Missed deadlines: {} of {} ticks\n\
          Loop: {}, memory {}, cpu {}, idle CPUs {}, {} channel(s), {} frames encoded\n",
         r.tid,
@@ -304,6 +330,9 @@ pub fn summary(r: &LatencyRun) -> String {
         us(r.cpu_p99_ns),
         us(r.cpu_max_ns),
         r.cpu_max_ns as f64 / (f64::from(r.period_us) * 10.0),
+        r.lookahead_steps_max,
+        TICK_LOOKAHEAD_STEPS,
+        r.lookahead_deferred,
         s.missed,
         s.ticks,
         match r.setup.scheduling {
@@ -346,6 +375,8 @@ pub fn json(r: &LatencyRun) -> serde_json::Value {
         "cpu_p50_us": us(r.cpu_p50_ns),
         "cpu_p99_us": us(r.cpu_p99_ns),
         "cpu_max_us": us(r.cpu_max_ns),
+        "lookahead_steps_max": r.lookahead_steps_max,
+        "lookahead_deferred": r.lookahead_deferred,
     })
 }
 
