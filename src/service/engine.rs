@@ -345,8 +345,9 @@ impl Engine {
             }
         }
         let mut budget = TICK_LOOKAHEAD_STEPS;
+        let first = self.lookahead_first;
         for k in 0..n {
-            let i = (self.lookahead_first + k) % n;
+            let i = (first + k) % n;
             let (plan, c) = (&self.plan.channels[i], &mut self.channels[i]);
             let (_, lost) = Engine::status(plan, c, tick);
             if c.command_wanted {
