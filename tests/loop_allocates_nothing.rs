@@ -61,7 +61,10 @@ const ARMED_TICKS: u64 = 2100;
 
 #[test]
 fn the_loop_allocates_nothing_after_start() {
-    let cfg = Config::load_with_env(None, std::iter::empty()).unwrap();
+    let mut cfg = Config::load_with_env(None, std::iter::empty()).unwrap();
+    // With a clamp force request too: the synthetic load asks, and the
+    // engine answers in EPBE_Command (the inverse's look-ahead).
+    cfg.channels[0].section.request_message = Some("EPBC_Request".into());
     // The stiffest documented parameters as well: more substeps per tick.
     let stiff = ModelParams {
         pipe_length_m: 0.5,
@@ -113,6 +116,7 @@ fn the_loop_allocates_nothing_after_start() {
     assert!(shared.stats.snapshot().samples > 0, "statistics were published");
     assert!(models.iter().all(|(_, s)| s.p_chamber_pa.is_finite()));
     assert!(load.frames_out() > 2 * ARMED_TICKS / 10, "the engine encoded its output frames");
+    assert!(load.engine().last_command(0).is_some_and(|(_, c)| c.is_some()), "the requests were answered");
     assert_eq!(ARMED_ALLOCATIONS.load(Ordering::Relaxed), 0, "allocations inside the loop");
 }
 
@@ -125,8 +129,10 @@ fn the_run_loop_body_allocates_nothing_after_start() {
     use epb_estimator::can::plan::Plan;
     use epb_estimator::service::run::LoopBody;
 
-    let cfg = Config::load_with_env(None, std::iter::empty()).unwrap();
+    let mut cfg = Config::load_with_env(None, std::iter::empty()).unwrap();
+    cfg.channels[0].section.request_message = Some("EPBC_Request".into());
     let plan = Plan::compile(&cfg).unwrap();
+    let request = plan.channels[0].request.clone().expect("a request input");
     let period_ns = u64::from(plan.period_us) * 1000;
     let base_ns = epb_estimator::rt::clock::now_ns();
     let (mut body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, base_ns, 0);
@@ -147,6 +153,23 @@ fn the_run_loop_body_allocates_nothing_after_start() {
                     let n = plan.channels[0].input_frame(p_kpa, tick.index / 10, &mut frame);
                     ports.inputs.publish(0, base_ns + tick.index * period_ns, id, extended, &frame[..n]);
                 }
+                if tick.index % 20 == 5 {
+                    // A brake controller's request, through its own slot.
+                    let mut frame = [0u8; 8];
+                    frame.copy_from_slice(&request.template);
+                    request
+                        .force
+                        .encode(if (tick.index / 700) % 2 == 0 { 1500.0 } else { 3500.0 }, &mut frame);
+                    let b = request.checksum_byte.expect("EPBC_Checksum");
+                    frame[b] = epb_estimator::can::codec::crc8_j1850_without(&frame, b);
+                    ports.inputs.publish_request(
+                        0,
+                        base_ns + tick.index * period_ns,
+                        request.route.id,
+                        request.route.extended,
+                        &frame,
+                    );
+                }
                 let flow = body.tick(tick);
                 while ports.out.pop().is_ok() {
                     sent += 1;
@@ -163,6 +186,7 @@ fn the_run_loop_body_allocates_nothing_after_start() {
     });
     assert!(sent > 2 * ARMED_TICKS / 10, "{sent} frames handed to the transmitter");
     assert!(recorded >= (WARM_UP_TICKS + ARMED_TICKS) / 10, "{recorded} inputs recorded");
-    assert_eq!(body.engine().rejected(0), 0, "every input was well-formed");
+    assert_eq!(body.engine().rejected(0), 0, "every input and request was well-formed");
+    assert!(body.engine().last_command(0).is_some_and(|(_, c)| c.is_some()), "the requests were answered");
     assert_eq!(ARMED_ALLOCATIONS.load(Ordering::Relaxed), 0, "allocations inside the loop");
 }

@@ -350,53 +350,50 @@ impl Engine {
             let i = (first + k) % n;
             let (plan, c) = (&self.plan.channels[i], &mut self.channels[i]);
             let (_, lost) = Engine::status(plan, c, tick);
+            let state = c.state.as_ref().filter(|_| !lost);
+            // Each job: its steps and result, `Some((0, None))` for "not
+            // available", None when the budget left did not suffice.
             if c.command_wanted {
                 let request = c.request.filter(|&(_, at)| {
                     plan.request.as_ref().is_some_and(|r| tick.saturating_sub(at) <= r.timeout_ticks)
                 });
-                let result = match (&c.state, lost, request) {
-                    (Some(s), false, Some((force, _))) => {
-                        match plan.model.command_within(s, c.input_kpa, force, budget) {
-                            Some(cmd) => {
-                                budget -= cmd.steps.min(budget);
-                                Some(cmd)
-                            }
-                            None => {
-                                budget = 0;
-                                self.lookahead_deferred += 1;
-                                self.lookahead_first = i;
-                                break;
-                            }
-                        }
-                    }
-                    _ => None,
+                let job = match (state, request) {
+                    (Some(s), Some((force, _))) => plan
+                        .model
+                        .command_within(s, c.input_kpa, force, budget)
+                        .map(|cmd| (cmd.steps, Some(cmd))),
+                    _ => Some((0, None)),
                 };
+                let Some((steps, result)) = job else {
+                    // Spent: this channel goes first at the next tick.
+                    self.lookahead_deferred += 1;
+                    self.lookahead_first = i;
+                    budget = 0;
+                    break;
+                };
+                budget -= steps.min(budget);
                 c.command_wanted = false;
                 c.command_now = Some(result);
-                self.lookahead_first = (i + 1) % n.max(1);
+                self.lookahead_first = (i + 1) % n;
             }
-            if !c.prediction_wanted {
-                continue;
+            if c.prediction_wanted {
+                let job = match state {
+                    Some(s) => {
+                        plan.model.predict_budgeted(s, c.input_kpa, budget).map(|p| (p.steps, Some(p)))
+                    }
+                    None => Some((0, None)),
+                };
+                let Some((steps, result)) = job else {
+                    self.lookahead_deferred += 1;
+                    self.lookahead_first = i;
+                    budget = 0;
+                    break;
+                };
+                budget -= steps.min(budget);
+                c.prediction_wanted = false;
+                c.prediction_now = Some(result);
+                self.lookahead_first = (i + 1) % n;
             }
-            let result = match (&c.state, lost) {
-                (Some(s), false) => match plan.model.predict_budgeted(s, c.input_kpa, budget) {
-                    Some(p) => {
-                        budget -= p.steps.min(budget);
-                        Some(p)
-                    }
-                    None => {
-                        // Spent: this one goes first at the next tick.
-                        budget = 0;
-                        self.lookahead_deferred += 1;
-                        self.lookahead_first = i;
-                        break;
-                    }
-                },
-                _ => None,
-            };
-            c.prediction_wanted = false;
-            c.prediction_now = Some(result);
-            self.lookahead_first = (i + 1) % n.max(1);
         }
         self.lookahead_steps_max = self.lookahead_steps_max.max(TICK_LOOKAHEAD_STEPS - budget);
     }

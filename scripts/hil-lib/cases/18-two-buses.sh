@@ -19,22 +19,11 @@ need_daemon
 V1=vcan1
 base=${HIL_CONFIG:-/hil/repo/config/epb-estimator.toml}
 [ -f "$base" ] || skip "no base config $base"
-base_dir=$(cd "$(dirname "$base")" && pwd)
 
 # mkconf OUT OUTPUTS [FROM>TO]: the base config, the channel on vcan0 with
 # output_interfaces = [OUTPUTS], DBC paths made absolute, optionally a bridge
 mkconf() {
-  awk -v dir="$base_dir" -v outs="$2" -v br="${3:-}" '
-    /^dbc *= *\[/ {
-      line = $0; out = ""
-      while (match(line, /"[^"]*"/)) {
-        p = substr(line, RSTART + 1, RLENGTH - 2)
-        if (p !~ /^\//) p = dir "/" p
-        out = out (out == "" ? "" : ", ") "\"" p "\""
-        line = substr(line, RSTART + RLENGTH)
-      }
-      print "dbc = [" out "]"; next
-    }
+  config_abs "$base" | awk -v outs="$2" -v br="${3:-}" '
     { print }
     /^\[\[channels\]\]/ { inch = 1 }
     inch && !done && /^name *= *"/ {
@@ -47,7 +36,7 @@ mkconf() {
         split(br, b, ">")
         print ""; print "[[can.bridges]]"; print "from = \"" b[1] "\""; print "to = \"" b[2] "\""
       }
-    }' "$base" >"$1"
+    }' >"$1"
 }
 cfg_a=$HIL_OUT/two-buses-a.toml
 cfg_b=$HIL_OUT/two-buses-b.toml

@@ -10,24 +10,13 @@
 need_daemon
 base=${HIL_CONFIG:-/hil/repo/config/epb-estimator.toml}
 [ -f "$base" ] || skip "no base config $base"
-base_dir=$(cd "$(dirname "$base")" && pwd)
 cfg=$HIL_OUT/graduated.toml
-awk -v dir="$base_dir" '
-  /^dbc *= *\[/ {
-    line = $0; out = ""
-    while (match(line, /"[^"]*"/)) {
-      p = substr(line, RSTART + 1, RLENGTH - 2)
-      if (p !~ /^\//) p = dir "/" p
-      out = out (out == "" ? "" : ", ") "\"" p "\""
-      line = substr(line, RSTART + RLENGTH)
-    }
-    print "dbc = [" out "]"; next
-  }
+config_abs "$base" | awk '
   /^ *request_message *=/ { next }
   { print }
   /^\[\[channels\]\]/ { inch = 1 }
   inch && !done && /^name *= *"/ { print "request_message = \"EPBC_Request\""; done = 1 }
-' "$base" >"$cfg"
+' >"$cfg"
 if ! "$EPB" check-config --config "$cfg" >"$HIL_OUT/check.txt" 2>&1; then
   grep -q 'unknown key `request_message`' "$HIL_OUT/check.txt" &&
     skip "the daemon knows no request_message: $(tail -n1 "$HIL_OUT/check.txt")"

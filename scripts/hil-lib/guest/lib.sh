@@ -142,3 +142,22 @@ tx_packets() { cat "/sys/class/net/$HIL_IF/statistics/tx_packets"; }
 
 # A key=value line for the host side ($HIL_OUT/meta.txt).
 meta() { echo "$1=$2" >>"$HIL_OUT/meta.txt"; }
+
+# config_abs BASE: the config BASE on stdout with the paths of its
+# `dbc = [...]` made absolute (a relative one is relative to BASE's folder),
+# so that a case can write a variant of it anywhere.
+config_abs() {
+  _dir=$(cd "$(dirname "$1")" && pwd)
+  awk -v dir="$_dir" '
+    /^dbc *= *\[/ {
+      line = $0; out = ""
+      while (match(line, /"[^"]*"/)) {
+        p = substr(line, RSTART + 1, RLENGTH - 2)
+        if (p !~ /^\//) p = dir "/" p
+        out = out (out == "" ? "" : ", ") "\"" p "\""
+        line = substr(line, RSTART + RLENGTH)
+      }
+      print "dbc = [" out "]"; next
+    }
+    { print }' "$1"
+}
