@@ -188,3 +188,114 @@ fn a_flood_of_bad_frames_never_pushes_out_the_good_ones() {
     assert_eq!(ports.counters.dropped_inputs_total.load(Ordering::Relaxed), 0, "no good frame lost");
     assert_eq!(body.engine().lost_inputs(0), 0, "the counter saw every good frame");
 }
+
+/// Two channels reading the same input frames and the same clamp force
+/// requests on one bus (the left and right chamber behind one EPB port):
+/// the record holds each frame once, as it was on the bus, and its replay
+/// (which hands a frame to every channel that reads it) gives both
+/// channels' frames, EPBE_Command included, as the run sent them. Recorded
+/// once per channel, the second copy would fail the counter check in the
+/// replay and make the input InputInvalid.
+#[test]
+fn a_frame_two_channels_read_is_recorded_once_and_replays_for_both() {
+    let dir = tempfile::tempdir().unwrap();
+    let dbc = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("dbc/epb-estimator.dbc");
+    let channel = |name: &str, sa: u8| {
+        format!(
+            "[[channels]]\nname = \"{name}\"\ninput_match = \"pgn\"\noutput_source_address = {sa}\n\
+             input_counter_signal = \"EPB_Counter\"\ninput_checksum_signal = \"EPB_Checksum\"\n\
+             request_message = \"EPBC_Request\"\n"
+        )
+    };
+    let path = dir.path().join("two.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "[can]\ninterface = \"can0\"\ndbc = [\"{}\"]\n[j1939]\naddress_claim = false\n{}{}",
+            dbc.display(),
+            channel("left", 0x80),
+            channel("right", 0x81)
+        ),
+    )
+    .unwrap();
+    let cfg = Config::load_with_env(Some(&path), std::iter::empty()).expect("config");
+    let plan = Plan::compile(&cfg).expect("plan");
+    let period_ns = u64::from(plan.period_us) * 1000;
+    let base_ns = 5_000_000_000u64;
+    let offset_ns = 1_765_000_000_000_000_000i128 - i128::from(base_ns);
+    let (mut body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, base_ns, offset_ns);
+    let input = plan.channels[0].clone();
+    let request = input.request.clone().expect("a request input");
+    let (mut run_frames, mut records) = (BTreeMap::new(), Vec::new());
+    let (mut n_inputs, mut n_requests) = (0, 0);
+    let ticks = 4_000u64;
+    for k in 0..ticks {
+        let t = k * period_ns + 300_000; // stamped 0.3 ms into tick k: used at k + 1
+        if k % 10 == 3 {
+            let mut frame = [0u8; 64];
+            let p = if k < 1500 { 850.0 } else { 40.0 };
+            let n = input.input_frame(p, k / 10, &mut frame);
+            for ch in 0..2 {
+                ports.inputs.publish(ch, base_ns + t, input.route.id, true, &frame[..n]);
+            }
+            n_inputs += 1;
+        }
+        if k >= 500 && k % 20 == 7 {
+            let mut frame = [0u8; 8];
+            frame.copy_from_slice(&request.template);
+            request.force.encode(if k < 2500 { 2000.0 } else { 4000.0 }, &mut frame);
+            let b = request.checksum_byte.expect("EPBC_Checksum");
+            frame[b] = epb_estimator::can::codec::crc8_j1850_without(&frame, b);
+            for ch in 0..2 {
+                ports.inputs.publish_request(ch, base_ns + t, request.route.id, true, &frame);
+            }
+            n_requests += 1;
+        }
+        let _ = body.tick(LoopTick { index: k, catch_up: false, wake_latency_ns: 0, missed_total: 0 });
+        while let Ok(f) = ports.out.pop() {
+            run_frames.insert((f.frame.tick, f.frame.id), f.frame.payload().to_vec());
+        }
+        while let Ok(r) = ports.records.pop() {
+            records.push(r);
+        }
+    }
+    assert_eq!(records.len(), n_inputs + n_requests, "each frame recorded once");
+    let mut log = Vec::new();
+    for r in &records {
+        write_frame(&mut log, r.t_us, "can0", r.id, r.extended, &r.data[..usize::from(r.len)])
+            .expect("write");
+    }
+    let mut reader = LogReader::new("record.log", &log[..]);
+    let mut replayed: BTreeMap<(u64, u32), Vec<u8>> = BTreeMap::new();
+    let first_input_tick = 4; // stamped 0.3 ms into tick 3
+    let replay_t0_us = records[0].t_us;
+    let tick_us = u64::from(plan.period_us);
+    let summary = replay_log(
+        plan.clone(),
+        &Interfaces::same("can0"),
+        &mut reader,
+        &mut |t_us, _, f| {
+            let k = (t_us - replay_t0_us) / tick_us + first_input_tick;
+            replayed.insert((k, f.id), f.payload().to_vec());
+            Ok(())
+        },
+        &mut (),
+        &mut |_| {},
+    )
+    .expect("replay of the record");
+    assert_eq!(summary.rejected, 0, "no frame rejected in the replay");
+    let mut commands = 0;
+    for ((k, fid), theirs) in &replayed {
+        let ours =
+            run_frames.get(&(*k, *fid)).unwrap_or_else(|| panic!("tick {k}: the run sent no 0x{fid:08X}"));
+        assert_eq!(estimate_bytes(ours), estimate_bytes(theirs), "tick {k}, 0x{fid:08X}");
+        if fid & !0xFF == 0x0CFF_3500 && theirs[0..2] != [0xFF, 0xFF] {
+            commands += 1;
+        }
+    }
+    // Both channels answered the requests (left 0x80, right 0x81).
+    for sa in [0x80u32, 0x81] {
+        assert!(replayed.keys().any(|(_, id)| *id == 0x0CFF_3500 | sa), "EPBE_Command from 0x{sa:02X}");
+    }
+    assert!(commands > 300, "{commands} answered commands compared");
+}

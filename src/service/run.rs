@@ -446,7 +446,9 @@ impl LoopBody {
                 // record rejects them on the same tick (up to the few kept).
                 let kept = window.rejected_len.min(usize::try_from(n).unwrap_or(usize::MAX));
                 for s in &window.rejected_samples[window.rejected_len - kept..window.rejected_len] {
-                    record(&mut self.rec_tx, t_us, bus, s, counters);
+                    if first_taker(self.engine.plan(), bus, s) == Some((ch, is_request)) {
+                        record(&mut self.rec_tx, t_us, bus, s, counters);
+                    }
                 }
             }
             let applied = &mut self.applied[slot];
@@ -475,7 +477,9 @@ impl LoopBody {
                     if self.engine.offer_request(ch, &s.data[..usize::from(s.len)]).is_err() {
                         counters.inputs_rejected.fetch_add(1, Ordering::Relaxed);
                     }
-                    record(&mut self.rec_tx, t_us, bus, s, counters);
+                    if first_taker(self.engine.plan(), bus, s) == Some((ch, true)) {
+                        record(&mut self.rec_tx, t_us, bus, s, counters);
+                    }
                     continue;
                 }
                 let lost_before = self.engine.lost_inputs(ch);
@@ -486,7 +490,9 @@ impl LoopBody {
                 if lost > 0 {
                     counters.inputs_lost.fetch_add(lost, Ordering::Relaxed);
                 }
-                record(&mut self.rec_tx, t_us, bus, s, counters);
+                if first_taker(self.engine.plan(), bus, s) == Some((ch, false)) {
+                    record(&mut self.rec_tx, t_us, bus, s, counters);
+                }
             }
         }
         // Overrun: the loop fell behind by more than the configured
@@ -587,6 +593,17 @@ pub struct InputPublisher {
     checks: Vec<(usize, Option<usize>)>,
     /// Per channel, the slot of its clamp force request, if it reads one.
     request_slot: Vec<Option<usize>>,
+}
+
+/// The slot that records a frame of bus `bus`: the first, in slot order,
+/// that takes it (a frame that several channels read is recorded once, as
+/// it was on the bus; `replay` hands it to each of them again).
+fn first_taker(plan: &Plan, bus: u8, s: &InputSample) -> Option<(usize, bool)> {
+    let on_bus = |ch: &usize| plan.channels[*ch].input_bus == usize::from(bus);
+    plan.routes(s.id, s.extended)
+        .find(on_bus)
+        .map(|ch| (ch, false))
+        .or_else(|| plan.request_routes(s.id, s.extended).find(on_bus).map(|ch| (ch, true)))
 }
 
 /// The slots of the input handover: each channel's input, in channel
