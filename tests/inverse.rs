@@ -57,16 +57,14 @@ fn time_tol(t: f64) -> f64 {
 /// Checks one command; returns how much of the force tolerance it used.
 fn check(m: &Model, s: &State, p_now: f64, request: f64) -> Result<(Command, f64), String> {
     let c = m.command_for_force(s, p_now, request);
-    let f_max = m.max_clamp_force_n();
+    // The most venting gives from this state (its stroke only grows).
+    let f_max = m.max_clamp_force_n().max(m.estimate(s).clamp_force_n);
     let ctx = || format!("from {s:?}, input {p_now} kPa, request {request} N: {c:?}");
     if request > f_max + 0.5 && c.reach != Reach::AboveMaximum {
         return Err(format!("a request above the maximum {f_max:.0} N is not flagged; {}", ctx()));
     }
     if !(0.0..=f_max + 1e-9).contains(&c.target_n) || c.pressure_kpa < 0.0 {
         return Err(format!("target or pressure out of range; {}", ctx()));
-    }
-    if c.reach == Reach::Unreachable {
-        return Ok((c, 0.0));
     }
     let (force, [at, earliest, latest]) = truth(m, s, c.pressure_kpa, c.target_n, 10.0, HORIZON_S);
     // A motion slower than the horizon (a large chamber venting through
@@ -77,7 +75,25 @@ fn check(m: &Model, s: &State, p_now: f64, request: f64) -> Result<(Command, f64
     } else {
         force
     };
+    // What the command says it settles at is what the model does with it.
+    if (force - c.settled_force_n).abs() > force_tolerance_n(force) {
+        return Err(format!(
+            "held, the force settles at {force:.1} N, not at the {:.1} N said; {}",
+            c.settled_force_n,
+            ctx()
+        ));
+    }
     let used = (force - c.target_n).abs() / force_tolerance_n(c.target_n);
+    if c.reach == Reach::Unreachable {
+        // Flagged unreachable: the pressure sent must indeed miss.
+        if used <= 0.5 {
+            return Err(format!(
+                "flagged unreachable, but held the force settles at {force:.1} N; {}",
+                ctx()
+            ));
+        }
+        return Ok((c, 0.0));
+    }
     if used > 1.0 {
         return Err(format!("held, the force settles at {force:.1} N; {}", ctx()));
     }
@@ -181,7 +197,7 @@ fn commands_during_the_scenarios_settle_at_the_request() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 64, .. ProptestConfig::default() })]
+    #![proptest_config(common::states::config(64))]
 
     /// Random states and requests with the defaults.
     #[test]
@@ -199,7 +215,10 @@ proptest! {
     fn commands_for_random_parameters_settle_at_the_request(
         params in params(), p_rest in 0.0..1000.0f64, frac in 0.0..1.0f64,
     ) {
-        let m = Model::new(&params).unwrap();
+        // A random set may be too stiff for the tick (refused at load).
+        let m = Model::new(&params);
+        prop_assume!(m.is_ok(), "refused at load: {:?}", m.err());
+        let m = m.unwrap();
         let s = m.initial_state(p_rest);
         let (c, _) = check(&m, &s, p_rest, frac * m.max_clamp_force_n()).map_err(TestCaseError::fail)?;
         prop_assert_eq!(c.reach, Reach::InReach);

@@ -193,7 +193,7 @@ fn predictions_match_the_model_on_every_scenario() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 64, .. ProptestConfig::default() })]
+    #![proptest_config(common::states::config(64))]
 
     /// Random states (pipe and chamber anywhere in 0–1000 kPa, the stroke
     /// anywhere in the friction band at that pressure) and random held
@@ -213,7 +213,10 @@ proptest! {
         params in params(), p_pipe in 0.0..1000.0f64, p_c in 0.0..1000.0f64, band in 0.0..1.0f64,
         p in 0.0..1000.0f64,
     ) {
-        let m = Model::new(&params).unwrap();
+        // A random set may be too stiff for the tick (refused at load).
+        let m = Model::new(&params);
+        prop_assume!(m.is_ok(), "refused at load: {:?}", m.err());
+        let m = m.unwrap();
         let s = state(&m, p_pipe, p_c, band);
         // The oracle is the model at its own substep count; where that is
         // not converged itself (its result moves by more than half the

@@ -125,7 +125,15 @@ impl Model {
             Some(clamp_force_n(&d, x))
         };
         let budget = &mut budget_left;
-        let f_max = self.max_clamp_force_n();
+        // The most force venting gives from here: with the stroke at or
+        // below x_rel(0), as in every state the truck can be in (no
+        // pressure falls below the atmosphere), the force at 0 kPa; a stroke
+        // beyond it (a state set by hand) goes where the motion takes it.
+        let f_max = if s.x_m > x_release(&d, 0.0).0 {
+            settled(0.0, budget).unwrap_or_else(|| clamp_force_n(&d, s.x_m))
+        } else {
+            self.max_clamp_force_n()
+        };
         let target = request_n.clamp(0.0, f_max);
         let above = request_n > f_max + 0.5;
         let tol = force_tolerance_n(target);
@@ -155,11 +163,17 @@ impl Model {
         // dF/dp on the branch in contact (N/Pa): the force falls as the
         // held pressure rises.
         let slope = d.k_fb * d.area_piston_m2 / (d.k_p + d.k_fb);
+        // The best pressure checked so far, with its settled force: what is
+        // sent is always a pressure whose force was computed.
+        let mut best = (pg, f_got);
         if branch != Branch::Hold {
             for _ in 0..ITERATIONS {
                 let Some(f) = settled(pg, budget) else { break };
                 let stuck = (f - f_got).abs() < 0.5;
                 f_got = f;
+                if best.1.is_nan() || (f - target).abs() < (best.1 - target).abs() {
+                    best = (pg, f);
+                }
                 let miss = f - target;
                 // Done; or the held pressure no longer moves the force (the
                 // path, not the end point, sets the stroke).
@@ -173,13 +187,7 @@ impl Model {
                 pg = next;
             }
         }
-        let reach = if above {
-            Reach::AboveMaximum
-        } else if f_got.is_nan() || (f_got - target).abs() > tol {
-            Reach::Unreachable
-        } else {
-            Reach::InReach
-        };
+        let (pg, f_checked) = best;
         let used = newton.min(budget_total) - *budget;
         if ran_out && !full {
             return None;
@@ -188,12 +196,26 @@ impl Model {
         if !prediction.complete && !full {
             return None;
         }
+        // The force the command settles at: the full look-ahead's, which
+        // followed the motion to its end, else the settled stroke's.
+        let settled_force = if prediction.converged { prediction.settled_clamp_force_n } else { f_checked };
+        let reach = if above {
+            Reach::AboveMaximum
+        } else if settled_force.is_nan() || (settled_force - target).abs() > tol {
+            Reach::Unreachable
+        } else {
+            Reach::InReach
+        };
         Some(Command {
             pressure_kpa: pg * 1e-3,
             branch,
             reach,
             target_n: target,
-            settled_force_n: if f_got.is_nan() { prediction.settled_clamp_force_n } else { f_got },
+            settled_force_n: if settled_force.is_nan() {
+                prediction.settled_clamp_force_n
+            } else {
+                settled_force
+            },
             time_to_force_s: prediction.time_to_force_s,
             steps: used + prediction.steps,
         })

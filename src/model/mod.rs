@@ -174,6 +174,11 @@ impl Model {
         })
     }
 
+    /// The length of one ROS2 substep of [`Model::tick`] (s; docs/model.md §7.4).
+    pub fn substep_s(&self) -> f64 {
+        self.h_s
+    }
+
     /// The model time one tick advances (s; docs/model.md §7.1).
     pub fn tick_s(&self) -> f64 {
         self.tick_s

@@ -63,7 +63,7 @@ const TURN_PA: f64 = 50.0;
 const FIRST_STEP_S: f64 = 1e-3;
 
 /// The longest step (s).
-const MAX_STEP_S: f64 = 1.0;
+const MAX_STEP_S: f64 = 0.1;
 
 /// The most steps of one look-ahead, rejected ones included: a bound on
 /// the cost whatever the state (the tests never come near it).
@@ -214,6 +214,10 @@ impl Model {
         let mut release = (!in_contact(y.x_m)).then_some(0.0);
         let mut settle = (!outside(y.p_chamber_pa)).then_some(0.0);
         let mut on_force = (target_n.is_some() && !off_target(y.x_m)).then_some(0.0);
+        // The shortest step across a break: the tick's own substep, so that
+        // a piston that jumps onto a branch within it is followed as the
+        // tick follows it (its volume change in the capacitance, §6.3).
+        let event_step = EVENT_STEP_S.min(self.substep_s());
         let mut h = FIRST_STEP_S;
         let mut steps = 0u32;
         let mut converged = false;
@@ -250,8 +254,8 @@ impl Model {
             // taken again shorter, down to EVENT_STEP_S, so that the
             // event is located inside one short step and no step
             // integrates across a jump in the chamber's capacitance.
-            if h_try > EVENT_STEP_S && regime(y) != regime(next) {
-                h = (0.25 * h_try).max(EVENT_STEP_S);
+            if h_try > event_step && regime(y) != regime(next) {
+                h = (0.25 * h_try).max(event_step);
                 continue;
             }
             h = (h_try * factor).min(MAX_STEP_S);
@@ -307,9 +311,6 @@ impl Model {
                     on_force = Some(t);
                 }
             }
-        } else {
-            // Not over within the horizon: the force may still leave the band.
-            on_force = None;
         }
         let tick = self.tick_s();
         let to_tick = |v: Option<f64>| v.map(|t| ((t / tick - 1e-9).ceil().max(0.0)) * tick);
