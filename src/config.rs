@@ -287,6 +287,9 @@ pub struct ChannelSection {
     /// Its checksum byte, CRC-8 SAE J1850 of every other byte (default: a
     /// signal named `*_Checksum`, when the message has one; `""`: none).
     pub request_checksum_signal: Option<String>,
+    /// Its rolling counter, checked as the input's is (default: a signal
+    /// named `*_Counter`, when the message has one; `""`: none).
+    pub request_counter_signal: Option<String>,
     /// A request older than this is no request (ms).
     #[serde(default = "default_request_timeout")]
     pub request_timeout_ms: u32,
@@ -575,6 +578,25 @@ impl Config {
                 return Err(invalid(format!(
                     "{at}: input_checksum = \"crc8-sae-j1850\" needs input_checksum_signal"
                 )));
+            }
+            if section.request_source_address.is_some() && section.input_match != InputMatch::Pgn {
+                return Err(invalid(format!("{at}: request_source_address needs input_match = \"pgn\"")));
+            }
+            if section.request_message.is_none() {
+                for (key, set) in [
+                    ("request_signal", section.request_signal.is_some()),
+                    ("request_source_address", section.request_source_address.is_some()),
+                    ("request_checksum_signal", section.request_checksum_signal.is_some()),
+                    ("request_counter_signal", section.request_counter_signal.is_some()),
+                    ("command_message", section.command_message.is_some()),
+                    ("command_period_ms", section.command_period_ms.is_some()),
+                ] {
+                    if set {
+                        return Err(invalid(format!(
+                            "{at}: {key} is set but request_message is not: the channel reads no request"
+                        )));
+                    }
+                }
             }
             if section.input_source_address.is_some() && section.input_match != InputMatch::Pgn {
                 return Err(invalid(format!("{at}: input_source_address needs input_match = \"pgn\"")));

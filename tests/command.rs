@@ -69,14 +69,23 @@ fn engine(extra: &str) -> (tempfile::TempDir, Engine) {
 /// with its CRC.
 fn request(engine: &Engine, force: Option<f64>) -> Vec<u8> {
     let r = engine.plan().channels[0].request.as_ref().expect("a request input");
-    let mut f = r.template.clone();
-    match force {
-        Some(v) => r.force.encode(v, &mut f),
-        None => r.force.encode_not_available(&mut f),
-    }
-    let b = r.checksum_byte.expect("EPBC_Checksum is checked");
-    f[b] = crc8_j1850_without(&f, b);
+    // A new counter value per frame, as a live controller sends them.
+    let mut f = vec![0u8; r.len];
+    r.frame(force, next_counter(), &mut f);
+    assert!(r.checksum_byte.is_some() && r.counter.is_some(), "EPBC_Checksum and EPBC_Counter are checked");
     f
+}
+
+thread_local! {
+    /// Each test (its own thread) its own controller's counter.
+    static REQUEST_COUNTER: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+fn next_counter() -> u64 {
+    REQUEST_COUNTER.with(|c| {
+        c.set(c.get() + 1);
+        c.get()
+    })
 }
 
 fn input(engine: &mut Engine, p_kpa: f64, counter: u64) {
@@ -253,4 +262,157 @@ fn replay_routes_requests_and_cantools_decodes_the_commands() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let n: usize = String::from_utf8_lossy(&out.stdout).trim().parse().unwrap();
     assert!(n >= 140, "cantools decoded {n} answered commands");
+}
+
+/// The engine's commands while the chamber moves: against the model run
+/// alongside from the same inputs (the state each frame starts from), as
+/// `Model::command_for_force` computes them.
+#[test]
+fn commands_in_motion_are_the_inverse_of_the_engines_state() {
+    let (_dir, mut engine) = engine("");
+    let plan = engine.plan().channels[0].clone();
+    let (_, sig) = plan.command.clone().expect("EPBE_Command");
+    let model = plan.model.clone();
+    let (mut state, mut held): (Option<epb_estimator::model::State>, f64) = (None, 0.0);
+    let mut checked = 0;
+    let mut counter = 0;
+    for k in 0..3000u64 {
+        if k % 10 == 0 {
+            let p = if k < 1000 { 850.0 } else { 120.0 };
+            input(&mut engine, p, counter);
+            counter += 1;
+            held = p;
+            state.get_or_insert_with(|| model.initial_state(p));
+        }
+        if k >= 900 && k % 20 == 0 {
+            engine.offer_request(0, &request(&engine, Some(if k < 2000 { 3000.0 } else { 1200.0 }))).unwrap();
+        }
+        let mut frame = None;
+        engine.step(LoopHealth::default(), &mut |_, f| {
+            if f.id == COMMAND_ID {
+                frame = Some(f.data);
+            }
+        });
+        if let (Some(data), Some(s)) = (frame, state.as_ref())
+            && sig.reach.extract_raw(&data) != 3
+        {
+            let force = if k < 2000 { 3000.0 } else { 1200.0 };
+            let want = model.command_for_force(s, held, force);
+            assert!((sig.pressure.decode(&data) - want.pressure_kpa).abs() <= 0.05, "tick {k}: {want:?}");
+            assert_eq!(sig.reach.extract_raw(&data), want.reach as u64, "tick {k}");
+            assert_eq!(sig.branch.extract_raw(&data), want.branch as u64, "tick {k}");
+            match want.time_to_force_s {
+                Some(t) => assert!((sig.time_to_force.decode(&data) - t * 1e3).abs() <= 4.0, "tick {k}"),
+                None => assert_eq!(sig.time_to_force.extract_raw(&data), 0xFFF, "tick {k}"),
+            }
+            checked += 1;
+        }
+        if let Some(s) = state.as_mut() {
+            model.tick(s, held);
+        }
+    }
+    assert!(checked > 150, "{checked} commands checked");
+}
+
+/// A request frame repeated with the same counter (a controller that hangs
+/// while its CAN controller re-sends the last frame) is rejected, so the
+/// request times out; an error value withdraws it at once; and the
+/// commands say how far the state they start from can be trusted
+/// (EPBE_Status, InputStale once the input stops).
+#[test]
+fn a_stuck_or_failed_controller_and_a_stale_input_are_not_answered_as_valid() {
+    let (_dir, mut engine) = engine("");
+    let (_, sig) = engine.plan().channels[0].command.clone().expect("EPBE_Command");
+    let status = sig.status.clone().expect("EPBE_Status in EPBE_Command");
+    let stuck = request(&engine, Some(2000.0));
+    let mut reach_at = std::collections::BTreeMap::new();
+    for k in 0..1500u64 {
+        if k % 10 == 0 && k < 1000 {
+            input(&mut engine, 300.0, k / 10);
+        }
+        if (100..600).contains(&k) && k % 20 == 0 {
+            // The same frame over and over: the first is taken, the repeats rejected.
+            let _ = engine.offer_request(0, &stuck);
+        }
+        if k == 700 {
+            engine.offer_request(0, &request(&engine, Some(2500.0))).unwrap();
+        }
+        if k == 750 {
+            let r = engine.plan().channels[0].request.clone().unwrap();
+            let mut f = vec![0u8; r.len];
+            r.frame(Some(0.0), next_counter(), &mut f);
+            f[0] = 0x00;
+            f[1] = 0xFE; // J1939 error indicator
+            let b = r.checksum_byte.unwrap();
+            f[b] = epb_estimator::can::codec::crc8_j1850_without(&f, b);
+            assert!(engine.offer_request(0, &f).is_err(), "an error value is rejected");
+        }
+        engine.step(LoopHealth::default(), &mut |_, f| {
+            if f.id == COMMAND_ID {
+                reach_at.insert(k, (sig.reach.extract_raw(&f.data), status.extract_raw(&f.data)));
+            }
+        });
+    }
+    let at = |k: u64| reach_at.range(k..).next().map(|(_, v)| *v).unwrap();
+    assert_eq!(at(150).0, 0, "answered after the first frame");
+    assert_eq!(at(250).0, 3, "the repeats do not keep the request fresh");
+    assert_eq!(at(720).0, 0, "a new request in sequence is taken");
+    assert_eq!(at(760).0, 3, "an error value withdraws it");
+    assert_eq!(at(720).1, Status::Valid as u64);
+    assert!(engine.rejected(0) >= 20, "{} rejected", engine.rejected(0));
+    // The input stops at tick 1000: InputStale after 100 ms, and the
+    // prediction says so too.
+    let (p_msg, p_sig) = engine.plan().channels[0].prediction.clone().unwrap();
+    let _ = p_msg;
+    let mut stale = None;
+    for _ in 0..20 {
+        engine.step(LoopHealth::default(), &mut |_, f| {
+            if f.id == 0x0CFF_3480 {
+                stale = p_sig.status.as_ref().map(|s| s.extract_raw(&f.data));
+            }
+        });
+    }
+    assert_eq!(stale, Some(Status::InputStale as u64));
+}
+
+/// A bad request frame through run's own receive side and tick body: the
+/// receiver rejects it, EPBE_RejectedFrames counts it, and the estimate's
+/// status stays Valid.
+#[test]
+fn a_bad_request_through_runs_receiver_leaves_the_estimate_valid() {
+    use epb_estimator::service::run::LoopBody;
+    let (_dir, engine) = engine("");
+    let plan = engine.plan().clone();
+    let (mut body, mut ports) = LoopBody::new(&plan, 10_000, 1_000_000_000, 0);
+    let r = plan.channels[0].request.clone().unwrap();
+    for k in 0..300u64 {
+        if k % 10 == 0 {
+            let mut frame = [0u8; 64];
+            let n = plan.channels[0].input_frame(300.0, k / 10, &mut frame);
+            ports.inputs.publish(
+                0,
+                1_000_000_000 + k * 1_000_000,
+                plan.channels[0].route.id,
+                true,
+                &frame[..n],
+            );
+        }
+        if k % 20 == 5 {
+            let mut f = [0u8; 8];
+            r.frame(Some(1000.0), k / 20, &mut f);
+            f[2] ^= 0x10; // the CRC no longer matches
+            ports.inputs.publish_request(0, 1_000_000_000 + k * 1_000_000, r.route.id, true, &f);
+        }
+        let _ = body.tick(epb_estimator::rt::LoopTick {
+            index: k,
+            catch_up: false,
+            wake_latency_ns: 0,
+            missed_total: 0,
+        });
+        while ports.out.pop().is_ok() {}
+        while ports.records.pop().is_ok() {}
+    }
+    assert_eq!(body.engine().status_of(0), Status::Valid);
+    assert!(body.engine().rejected(0) >= 14, "{} rejected", body.engine().rejected(0));
+    assert!(body.engine().last_command(0).is_some_and(|(_, c)| c.is_none()), "no bad request answered");
 }

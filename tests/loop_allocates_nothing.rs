@@ -156,12 +156,8 @@ fn the_run_loop_body_allocates_nothing_after_start() {
                 if tick.index % 20 == 5 {
                     // A brake controller's request, through its own slot.
                     let mut frame = [0u8; 8];
-                    frame.copy_from_slice(&request.template);
-                    request
-                        .force
-                        .encode(if (tick.index / 700) % 2 == 0 { 1500.0 } else { 3500.0 }, &mut frame);
-                    let b = request.checksum_byte.expect("EPBC_Checksum");
-                    frame[b] = epb_estimator::can::codec::crc8_j1850_without(&frame, b);
+                    let force = if (tick.index / 700) % 2 == 0 { 1500.0 } else { 3500.0 };
+                    request.frame(Some(force), tick.index / 20, &mut frame);
                     ports.inputs.publish_request(
                         0,
                         base_ns + tick.index * period_ns,

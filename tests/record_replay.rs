@@ -242,10 +242,7 @@ fn a_frame_two_channels_read_is_recorded_once_and_replays_for_both() {
         }
         if k >= 500 && k % 20 == 7 {
             let mut frame = [0u8; 8];
-            frame.copy_from_slice(&request.template);
-            request.force.encode(if k < 2500 { 2000.0 } else { 4000.0 }, &mut frame);
-            let b = request.checksum_byte.expect("EPBC_Checksum");
-            frame[b] = epb_estimator::can::codec::crc8_j1850_without(&frame, b);
+            request.frame(Some(if k < 2500 { 2000.0 } else { 4000.0 }), k / 20, &mut frame);
             for ch in 0..2 {
                 ports.inputs.publish_request(ch, base_ns + t, request.route.id, true, &frame);
             }
@@ -298,4 +295,97 @@ fn a_frame_two_channels_read_is_recorded_once_and_replays_for_both() {
         assert!(replayed.keys().any(|(_, id)| *id == 0x0CFF_3500 | sa), "EPBE_Command from 0x{sa:02X}");
     }
     assert!(commands > 300, "{commands} answered commands compared");
+}
+
+/// Sixteen channels short of look-ahead budget (the stiffest documented
+/// set, every channel answering a request, the input stepping), the run
+/// starting 7 ticks before the first input: the replay of its record puts
+/// off the same look-aheads and sends the same EPBE_Prediction and
+/// EPBE_Command frames, tick for tick (README "Predictions": the budget
+/// counts steps, so a replay makes the same choices).
+#[test]
+fn under_look_ahead_pressure_the_replay_makes_the_runs_choices() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sixteen-channels.toml");
+    let mut cfg =
+        Config::load_with_env(Some(&path), std::iter::empty()).expect("config/sixteen-channels.toml");
+    for c in &mut cfg.channels {
+        c.model.pipe_length_m = 0.5;
+        c.model.pipe_diameter_mm = 6.0;
+        c.model.nozzle1_area_mm2 = 50.0;
+        c.model.nozzle2_area_mm2 = 50.0;
+    }
+    let plan = Plan::compile(&cfg).expect("plan");
+    let period_ns = u64::from(plan.period_us) * 1000;
+    let base_ns = 5_000_000_000u64;
+    let offset_ns = 1_765_000_000_000_000_000i128 - i128::from(base_ns);
+    let (mut body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, base_ns, offset_ns);
+    let input = plan.channels[0].clone();
+    let request = input.request.clone().expect("a request input");
+    let (mut run_frames, mut records) = (BTreeMap::new(), Vec::new());
+    let n = plan.channels.len();
+    for k in 0..3000u64 {
+        let t = k * period_ns + 200_000;
+        if k >= 6 && k % 10 == 6 {
+            let mut frame = [0u8; 64];
+            let p = if (k / 400) % 2 == 0 { 850.0 } else { 0.0 };
+            let len = input.input_frame(p, k / 10, &mut frame);
+            for ch in 0..n {
+                ports.inputs.publish(ch, base_ns + t, input.route.id, true, &frame[..len]);
+            }
+        }
+        if k % 10 == 2 {
+            let mut frame = [0u8; 8];
+            request.frame(Some(if (k / 300) % 2 == 0 { 2000.0 } else { 4500.0 }), k / 10, &mut frame);
+            for ch in 0..n {
+                ports.inputs.publish_request(ch, base_ns + t, request.route.id, true, &frame);
+            }
+        }
+        let _ = body.tick(LoopTick { index: k, catch_up: false, wake_latency_ns: 0, missed_total: 0 });
+        while let Ok(f) = ports.out.pop() {
+            run_frames.insert((f.frame.tick, f.frame.id), f.frame.payload().to_vec());
+        }
+        while let Ok(r) = ports.records.pop() {
+            records.push(r);
+        }
+    }
+    assert!(
+        body.engine().lookahead_deferred() > 0,
+        "the run must be short of budget for this to test anything"
+    );
+    let mut log = Vec::new();
+    for r in &records {
+        write_frame(&mut log, r.t_us, "can0", r.id, r.extended, &r.data[..usize::from(r.len)])
+            .expect("write");
+    }
+    let mut reader = LogReader::new("record.log", &log[..]);
+    let mut replayed: BTreeMap<(u64, u32), Vec<u8>> = BTreeMap::new();
+    let first_input_tick = 7;
+    let replay_t0_us = records.iter().find(|r| r.id == input.route.id).expect("an input").t_us;
+    let tick_us = u64::from(plan.period_us);
+    replay_log(
+        plan.clone(),
+        &Interfaces::same("can0"),
+        &mut reader,
+        &mut |t_us, _, f| {
+            let k = (t_us - replay_t0_us) / tick_us + first_input_tick;
+            replayed.insert((k, f.id), f.payload().to_vec());
+            Ok(())
+        },
+        &mut (),
+        &mut |_| {},
+    )
+    .expect("replay of the record");
+    let mut look_aheads = 0;
+    for ((k, fid), theirs) in &replayed {
+        let ours =
+            run_frames.get(&(*k, *fid)).unwrap_or_else(|| panic!("tick {k}: the run sent no 0x{fid:08X}"));
+        assert_eq!(estimate_bytes(ours), estimate_bytes(theirs), "tick {k}, 0x{fid:08X}");
+        if matches!(fid & !0xFF, 0x0CFF_3400 | 0x0CFF_3500) {
+            look_aheads += 1;
+        }
+    }
+    let last = replayed.keys().map(|(k, _)| *k).max().unwrap();
+    let run_after = run_frames.keys().filter(|(k, _)| (first_input_tick..=last).contains(k)).count();
+    assert_eq!(replayed.len(), run_after, "every run frame from the first input on has its replay twin");
+    assert!(look_aheads > 5000, "{look_aheads} look-ahead frames compared");
 }

@@ -119,6 +119,8 @@ pub struct PredictionSignals {
     pub time_to_release: SignalPlan,
     pub time_to_settle: SignalPlan,
     pub settled_clamp_force: SignalPlan,
+    /// The channel's status at the look-ahead's start, where the message has it.
+    pub status: Option<SignalPlan>,
 }
 
 /// EPBE_Command's signals (docs/model.md §12).
@@ -129,6 +131,8 @@ pub struct CommandSignals {
     pub reach: SignalPlan,
     pub branch: SignalPlan,
     pub target: SignalPlan,
+    /// The channel's status at the command's start, where the message has it.
+    pub status: Option<SignalPlan>,
 }
 
 /// A channel's clamp force request input (`request_message`, docs/model.md
@@ -141,6 +145,8 @@ pub struct RequestPlan {
     pub force: SignalPlan,
     /// The byte holding its CRC-8 SAE J1850, when checked.
     pub checksum_byte: Option<usize>,
+    /// Its rolling counter, with the largest step accepted.
+    pub counter: Option<(SignalPlan, u64)>,
     /// A request older than this many ticks is no request.
     pub timeout_ticks: u64,
     /// The message's frame with unused bits set, for tests and `latency`.
@@ -215,6 +221,29 @@ impl ChannelPlan {
             sig.encode_raw(counter, &mut data[..n]);
         }
         if let Some((_, byte)) = self.integrity.checksum
+            && byte < n
+        {
+            data[byte] = crate::can::codec::crc8_j1850_without(&data[..n], byte);
+        }
+        n
+    }
+}
+
+impl RequestPlan {
+    /// A well-formed request frame asking for `force_n` N (None: "not
+    /// available", withdrawn) with rolling counter `counter` and its CRC, as
+    /// a brake controller sends it (tests, `latency`, the harness); its length.
+    pub fn frame(&self, force_n: Option<f64>, counter: u64, data: &mut [u8]) -> usize {
+        let n = self.len.min(data.len());
+        data[..n].copy_from_slice(&self.template[..n]);
+        match force_n {
+            Some(v) => self.force.encode(v, &mut data[..n]),
+            None => self.force.encode_not_available(&mut data[..n]),
+        }
+        if let Some((sig, _)) = &self.counter {
+            sig.encode_raw(counter % (1u64 << sig.length().min(63)), &mut data[..n]);
+        }
+        if let Some(byte) = self.checksum_byte
             && byte < n
         {
             data[byte] = crate::can::codec::crc8_j1850_without(&data[..n], byte);
@@ -759,6 +788,7 @@ impl Plan {
                                 "_SettledClampForce",
                                 &at,
                             )?,
+                            status: role(cfg, msg, "EPBE_Status", "_Status", &at).ok(),
                         },
                     ))
                 }
@@ -800,6 +830,31 @@ impl Plan {
                             .find(|g| g.name().ends_with("_Checksum"))
                             .and_then(SignalPlan::first_byte_if_whole),
                     };
+                    let counter = match s.request_counter_signal.as_deref() {
+                        Some("") => None,
+                        Some(sig) => Some(msg.signal(sig).cloned().ok_or_else(|| {
+                            invalid(
+                                cfg,
+                                format!("{at}: request_counter_signal = \"{sig}\" is not a signal of {name}"),
+                            )
+                        })?),
+                        None => msg.signals.iter().find(|g| g.name().ends_with("_Counter")).cloned(),
+                    };
+                    if let Some(c) = &counter
+                        && (c.length() > 32
+                            || !c.mux_condition().is_empty()
+                            || u64::from(s.max_counter_step) > (1u64 << c.length()) / 2 - 1)
+                    {
+                        return Err(invalid(
+                            cfg,
+                            format!(
+                                "{at}: the request counter {} ({} bits) cannot be checked with max_counter_step = {}",
+                                c.name(),
+                                c.length(),
+                                s.max_counter_step
+                            ),
+                        ));
+                    }
                     if s.input_match == InputMatch::Pgn && !msg.extended {
                         return Err(invalid(
                             cfg,
@@ -819,6 +874,7 @@ impl Plan {
                         len: msg.len,
                         force,
                         checksum_byte,
+                        counter: counter.map(|c| (c, u64::from(s.max_counter_step))),
                         timeout_ticks: ticks(s.request_timeout_ms),
                         template: {
                             let mut t = vec![0u8; msg.len];
@@ -836,6 +892,7 @@ impl Plan {
                             reach: role(cfg, c_msg, "EPBE_ForceReach", "_ForceReach", &at)?,
                             branch: role(cfg, c_msg, "EPBE_CommandBranch", "_CommandBranch", &at)?,
                             target: role(cfg, c_msg, "EPBE_TargetForce", "_TargetForce", &at)?,
+                            status: role(cfg, c_msg, "EPBE_Status", "_Status", &at).ok(),
                         },
                     );
                     (Some(request), Some(command))

@@ -156,9 +156,12 @@ struct ChannelState {
     prediction_now: Option<Option<Prediction>>,
     /// The newest EPBE_Prediction sent: its tick, input and look-ahead.
     last_prediction: Option<(u64, f64, Option<Prediction>)>,
-    /// The newest clamp force request (N) and the tick it came at; None
-    /// after a "not available" request.
+    /// The newest clamp force request (N) and the last tick it is fresh
+    /// at; None after a "not available" or an error value.
     request: Option<(f64, u64)>,
+    /// The request counter of the last request frame that passed its
+    /// counter check.
+    request_counter_ref: Option<u64>,
     command_counter: u64,
     /// EPBE_Command is due and not yet computed.
     command_wanted: bool,
@@ -197,6 +200,7 @@ impl ChannelState {
             prediction_now: None,
             last_prediction: None,
             request: None,
+            request_counter_ref: None,
             command_counter: 0,
             command_wanted: false,
             command_now: None,
@@ -270,11 +274,23 @@ impl Engine {
     }
 
     /// Offers a clamp force request frame of channel `ch` at the current
-    /// tick (docs/model.md §12): its length, its checksum, the value. A
-    /// rejected frame counts in EPBE_RejectedFrames and is never used; it
-    /// leaves the estimate's status alone (the estimate does not depend on
-    /// it). A "not available" value withdraws the request.
+    /// tick (docs/model.md §12): its length, its checksum, its counter, the
+    /// value. A rejected frame counts in EPBE_RejectedFrames and is never
+    /// used; it leaves the estimate's status alone (the estimate does not
+    /// depend on it). A "not available" or an error value withdraws the
+    /// request. The counter must step by 1 to `max_counter_step` from the
+    /// last frame that passed: a repeat (a controller that hangs while its
+    /// CAN controller re-sends the last frame) is rejected, so the request
+    /// then times out; after any other step the frame is rejected and
+    /// becomes the reference, so the next one in sequence is taken.
     pub fn offer_request(&mut self, ch: usize, data: &[u8]) -> Result<(), Reject> {
+        self.offer_request_aged(ch, data, 0)
+    }
+
+    /// As [`Engine::offer_request`] for a frame that came `age` ticks
+    /// before the current one (`replay`: the requests logged before the
+    /// first input frame, which is its tick 0).
+    pub fn offer_request_aged(&mut self, ch: usize, data: &[u8], age: u64) -> Result<(), Reject> {
         let tick = self.tick;
         let (Some(plan), Some(c)) = (self.plan.channels.get(ch), self.channels.get_mut(ch)) else {
             return Err(Reject::WrongLength);
@@ -284,17 +300,30 @@ impl Engine {
             Err(Reject::WrongLength)
         } else if r.checksum_byte.is_some_and(|b| data[b] != crate::can::codec::crc8_j1850_without(data, b)) {
             Err(Reject::Checksum)
+        } else if let Some((sig, max_step)) = &r.counter
+            && let value = sig.extract_raw(data)
+            && let Some(reference) = c.request_counter_ref.replace(value)
+            && !(1..=*max_step)
+                .contains(&((value + (1u64 << sig.length()) - reference) % (1u64 << sig.length())))
+        {
+            let modulus = 1u64 << sig.length();
+            Err(Reject::Counter { step: (value + modulus - reference) % modulus })
         } else {
             match r.force.decode_checked(data) {
                 Ok(v) if v.is_finite() && v >= 0.0 => Ok(Some(v)),
                 Ok(_) => Err(Reject::OutsideValidRange),
                 Err(DecodeFault::NotAvailable) => Ok(None),
-                Err(f) => Err(Reject::Decode(f)),
+                Err(f) => {
+                    // An error value: the controller says it has no valid
+                    // request; none is held.
+                    c.request = None;
+                    Err(Reject::Decode(f))
+                }
             }
         };
         match checked {
             Ok(v) => {
-                c.request = v.map(|v| (v, tick));
+                c.request = v.map(|v| (v, (tick + r.timeout_ticks).saturating_sub(age)));
                 Ok(())
             }
             Err(e) => {
@@ -354,9 +383,7 @@ impl Engine {
             // Each job: its steps and result, `Some((0, None))` for "not
             // available", None when the budget left did not suffice.
             if c.command_wanted {
-                let request = c.request.filter(|&(_, at)| {
-                    plan.request.as_ref().is_some_and(|r| tick.saturating_sub(at) <= r.timeout_ticks)
-                });
+                let request = c.request.filter(|&(_, fresh_until)| tick <= fresh_until);
                 let job = match (state, request) {
                     (Some(s), Some((force, _))) => plan
                         .model
@@ -373,8 +400,13 @@ impl Engine {
                 };
                 budget -= steps.min(budget);
                 c.command_wanted = false;
+                // The turn passes on only when a look-ahead ran: a "not
+                // available" costs nothing, and `replay` (which starts at
+                // the first input) must make the same choices as the run.
+                if result.is_some() {
+                    self.lookahead_first = (i + 1) % n;
+                }
                 c.command_now = Some(result);
-                self.lookahead_first = (i + 1) % n;
             }
             if c.prediction_wanted {
                 let job = match state {
@@ -391,8 +423,10 @@ impl Engine {
                 };
                 budget -= steps.min(budget);
                 c.prediction_wanted = false;
+                if result.is_some() {
+                    self.lookahead_first = (i + 1) % n;
+                }
                 c.prediction_now = Some(result);
-                self.lookahead_first = (i + 1) % n;
             }
         }
         self.lookahead_steps_max = self.lookahead_steps_max.max(TICK_LOOKAHEAD_STEPS - budget);
@@ -612,7 +646,16 @@ impl Engine {
                 put(&sig.time_to_contact, p.and_then(|p| ms(p.time_to_contact_s)), &mut f.data);
                 put(&sig.time_to_release, p.and_then(|p| ms(p.time_to_release_s)), &mut f.data);
                 put(&sig.time_to_settle, p.and_then(|p| ms(p.time_to_settle_s)), &mut f.data);
-                put(&sig.settled_clamp_force, p.map(|p| p.settled_clamp_force_n), &mut f.data);
+                // A look-ahead stopped at its step limit has not seen where
+                // the motion ends: its force is not available.
+                put(
+                    &sig.settled_clamp_force,
+                    p.filter(|p| p.complete).map(|p| p.settled_clamp_force_n),
+                    &mut f.data,
+                );
+                if let Some(st) = &sig.status {
+                    st.encode_raw(status as u64, &mut f.data);
+                }
                 finish(msg, tick, &mut c.prediction_counter, &mut f);
                 c.last_prediction = Some((tick, c.input_kpa, p));
                 sink(i, &f);
@@ -624,6 +667,9 @@ impl Engine {
                 sig.reach.encode_raw(cmd.map_or(3, |c| c.reach as u64), &mut f.data);
                 sig.branch.encode_raw(cmd.map_or(3, |c| c.branch as u64), &mut f.data);
                 put(&sig.target, cmd.map(|c| c.target_n), &mut f.data);
+                if let Some(st) = &sig.status {
+                    st.encode_raw(status as u64, &mut f.data);
+                }
                 finish(msg, tick, &mut c.command_counter, &mut f);
                 c.last_command = Some((tick, cmd));
                 sink(i, &f);

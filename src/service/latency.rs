@@ -236,12 +236,7 @@ impl SyntheticLoad {
                         3000.0
                     };
                     let mut f = [0u8; crate::can::codec::MAX_PAYLOAD];
-                    let n = r.template.len().min(f.len());
-                    f[..n].copy_from_slice(&r.template[..n]);
-                    r.force.encode(force, &mut f[..n]);
-                    if let Some(b) = r.checksum_byte {
-                        f[b] = crate::can::codec::crc8_j1850_without(&f[..n], b);
-                    }
+                    let n = r.frame(Some(force), counter, &mut f);
                     let _ = self.engine.offer_request(ch, &f[..n]);
                 }
             }

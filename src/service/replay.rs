@@ -261,6 +261,10 @@ impl std::fmt::Display for ReplaySummary {
     }
 }
 
+/// Clamp force requests logged before the first input frame that replay
+/// keeps (the newest), to offer at its tick.
+const EARLY_REQUESTS_KEPT: usize = 64;
+
 /// The per-tick observer of a replay: the engine before each step.
 pub trait Observer {
     fn tick(&mut self, t_us: u64, engine: &Engine);
@@ -316,6 +320,7 @@ pub fn replay_log<R: BufRead>(
     let mut summary =
         ReplaySummary { name: name.clone(), interface: interfaces.input_names(), ..Default::default() };
     let mut t0: Option<u64> = None;
+    let mut early_requests: Vec<(u64, usize, Vec<u8>)> = Vec::new();
     let mut write_error: Option<std::io::Error> = None;
     let devices = interfaces.buses.as_slice();
     let mut next_progress = 0u64;
@@ -366,11 +371,32 @@ pub fn replay_log<R: BufRead>(
             continue;
         }
         if t0.is_none() {
-            // Model time starts at the first input frame.
+            // Model time starts at the first input frame. Clamp force
+            // requests before it are kept, and offered at its tick with
+            // their age, as `run` would have held them.
             if !routed {
+                for ch in 0..plan.channels.len() {
+                    let c = &plan.channels[ch];
+                    if on & (1 << c.input_bus) != 0
+                        && c.request.as_ref().is_some_and(|r| r.route.matches(frame.id, frame.extended))
+                    {
+                        // The newest few are enough: only the last request
+                        // can still be fresh at the first input.
+                        if early_requests.len() == EARLY_REQUESTS_KEPT {
+                            early_requests.remove(0);
+                        }
+                        early_requests.push((frame.t_us, ch, frame.payload().to_vec()));
+                    }
+                }
                 continue;
             }
             t0 = Some(frame.t_us);
+            for (t_us, ch, data) in early_requests.drain(..) {
+                let age = (frame.t_us - t_us.min(frame.t_us)) / period_us.max(1);
+                if engine.offer_request_aged(ch, &data, age).is_err() {
+                    summary.rejected += 1;
+                }
+            }
         }
         let start = t0.unwrap_or(frame.t_us);
         // Every tick of a gap is stepped: a corrupt timestamp years ahead
