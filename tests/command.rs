@@ -8,7 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
-use epb_estimator::can::codec::{crc8_j1850, crc8_j1850_without};
+use epb_estimator::can::codec::crc8_j1850;
 use epb_estimator::can::plan::Plan;
 use epb_estimator::config::Config;
 use epb_estimator::model::inverse::Reach;
