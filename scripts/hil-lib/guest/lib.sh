@@ -37,10 +37,13 @@ track() { echo "$1" >>"$HIL_OUT/.pids"; }
 
 # capture_start FILE [FILTER]: candump -L on $HIL_IF (FILTER as candump's
 # `id:mask`, e.g. 80000000:80000000 for extended frames only); sets CAP_PID.
+# CAP_OPTS adds candump options (words), e.g. "-d -r 4194304": report
+# the frames its socket dropped (DROPCOUNT lines) and a larger receive buffer.
 capture_start() {
   _f=$1
   _spec=$HIL_IF${2:+,$2}
-  candump -L "$_spec" >"$_f" 2>"$_f.err" &
+  # shellcheck disable=SC2086 # CAP_OPTS: words
+  candump -L ${CAP_OPTS:-} "$_spec" >"$_f" 2>"$_f.err" &
   CAP_PID=$!
   track "$CAP_PID"
   sleep "${CAP_SETTLE:-0.3}"
@@ -139,6 +142,8 @@ daemon_stop() {
 vcan_del() { "$HIL_IP" link del "$HIL_IF"; }
 vcan_add() { "$HIL_IP" link add dev "$HIL_IF" type vcan && "$HIL_IP" link set up "$HIL_IF"; }
 tx_packets() { cat "/sys/class/net/$HIL_IF/statistics/tx_packets"; }
+# dropcount CAPTURE: the frames candump -d says its socket dropped (0 if none)
+dropcount() { awk '/^DROPCOUNT/ {n = $NF + 0} END {print n + 0}' "$1"; }
 
 # A key=value line for the host side ($HIL_OUT/meta.txt).
 meta() { echo "$1=$2" >>"$HIL_OUT/meta.txt"; }
