@@ -9,12 +9,19 @@
 //! - at start, Address Claimed is sent; an address in 128–247 may carry
 //!   other traffic only 250 ms after it (0–127 and 248–253 at once);
 //! - a Request for PGN 60928 (to the global address or to ours) is
-//!   answered with our claim, or with Cannot Claim Address once the
-//!   address is lost;
+//!   answered with our claim, or, once the address is lost, with Cannot
+//!   Claim Address after a pseudo-random delay of 0–153 ms (0.6 ms times
+//!   0–255, so that several nodes without an address do not all answer at
+//!   once), which the transmitter sends when it is due;
 //! - a contending claim for our address with a lower NAME (higher
 //!   priority) takes it: an arbitrary-address-capable node claims the
-//!   next free address of its range, others send Cannot Claim Address
-//!   (source 254) and stop sending; with a higher NAME we claim again.
+//!   next free address of its range (none another NAME holds on the bus,
+//!   as its claims showed, and none the caller rules out: our other
+//!   NAMEs' addresses, on this bus or on buses bridged to it), others send
+//!   Cannot Claim Address (source 254) and stop sending; with a higher
+//!   NAME we claim again;
+//! - a claim carrying our own NAME from another node (two units with one
+//!   identity: a configuration error) is reported once.
 
 /// PGN 59904: Request.
 pub const PGN_REQUEST: u32 = 0xEA00;
@@ -26,6 +33,9 @@ pub const NULL_ADDRESS: u8 = 254;
 pub const GLOBAL: u8 = 255;
 /// How long a claimed address in 128–247 stays silent after its claim (µs).
 pub const CLAIM_WAIT_US: u64 = 250_000;
+/// The step of the pseudo-random delay before a Cannot Claim Address
+/// answer (µs): 0–255 steps, 0–153 ms (J1939-81).
+pub const CANNOT_CLAIM_STEP_US: u64 = 600;
 
 /// The 64-bit J1939 NAME; a lower value wins a contended address.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -181,6 +191,9 @@ pub enum Event {
     Moved { from: u8, to: u8, by: Name },
     /// We lost our address and have none: Cannot Claim Address was sent.
     Lost { address: u8, by: Name },
+    /// Another node claimed `source` with our own NAME (reported once per
+    /// claimer): two units share one identity.
+    SameName { source: u8 },
 }
 
 /// One NAME's claim of one address on one bus.
@@ -192,26 +205,73 @@ pub struct Claimer {
     pub state: ClaimState,
     /// For an arbitrary-address-capable NAME: the addresses it may move to.
     range: (u8, u8),
-    /// Addresses other NAMEs claimed on this bus, seen so far.
-    taken: [bool; 256],
+    /// The NAME that holds each address on this bus, as the claims seen
+    /// so far tell (a NAME's newer claim, or its Cannot Claim, frees its
+    /// older address).
+    taken: [Option<Name>; 256],
     /// A claim that has not gone out yet (the kernel refused it: the
     /// interface down, its queue full): nothing is sent from the address
     /// until it has, and it is retried every period.
     unsent: Option<NmFrame>,
+    /// A Cannot Claim Address answer to a Request and when it is due (µs).
+    answer: Option<(NmFrame, u64)>,
+    /// The pseudo-random sequence of those delays, seeded from the NAME.
+    rng: u64,
+    /// The source addresses this claimer has sent claims from (254 for
+    /// Cannot Claim): a claim with our NAME from one of them may be our
+    /// own, copied back by a bridge.
+    claimed_from: [bool; 256],
+    /// Whether a claim with our NAME from another node was reported.
+    same_name_reported: bool,
 }
 
 impl Claimer {
     /// Starts claiming `address` at `now_us`; its claim is
     /// [`Claimer::pending_claim`] until [`Claimer::claim_sent`].
     pub fn start(name: Name, address: u8, range: (u8, u8), now_us: u64) -> Claimer {
+        let mut claimed_from = [false; 256];
+        claimed_from[usize::from(address)] = true;
         Claimer {
             name,
             configured: address,
             state: ClaimState::Claimed { address, since_us: now_us },
             range,
-            taken: [false; 256],
+            taken: [None; 256],
             unsent: Some(address_claimed(address, name)),
+            answer: None,
+            // Any seed but 0 (xorshift's fixed point); NAMEs differ, and
+            // so do their delays.
+            rng: splitmix64(name.0) | 1,
+            claimed_from,
+            same_name_reported: false,
         }
+    }
+
+    /// Whether this claimer has sent a claim (or Cannot Claim, for 254)
+    /// from `source`.
+    pub fn claimed_from(&self, source: u8) -> bool {
+        self.claimed_from[usize::from(source)]
+    }
+
+    /// The next pseudo-random Cannot Claim delay: 0–255 steps of 0.6 ms.
+    fn cannot_claim_delay_us(&mut self) -> u64 {
+        // xorshift64
+        let mut x = self.rng;
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        self.rng = x;
+        (x >> 56) * CANNOT_CLAIM_STEP_US
+    }
+
+    /// The Cannot Claim Address answer to send at `now_us`, if one is due.
+    pub fn due_answer(&self, now_us: u64) -> Option<NmFrame> {
+        self.answer.filter(|&(_, due)| now_us >= due).map(|(f, _)| f)
+    }
+
+    /// The due answer went out.
+    pub fn answer_sent(&mut self) {
+        self.answer = None;
     }
 
     /// The bus came back (reopened): claim the address held again, with
@@ -273,20 +333,43 @@ impl Claimer {
     ) -> Option<Event> {
         match nm {
             Nm::Request { destination, pgn, .. } if pgn == PGN_ADDRESS_CLAIMED => {
-                let ours = self.address();
-                if destination == GLOBAL || Some(destination) == ours {
-                    send(address_claimed(ours.unwrap_or(NULL_ADDRESS), self.name));
+                match self.address() {
+                    Some(ours) if destination == GLOBAL || destination == ours => {
+                        send(address_claimed(ours, self.name));
+                    }
+                    Some(_) => {}
+                    // No address: Cannot Claim Address, after the
+                    // pseudo-random delay (one answer pending at a time
+                    // answers every request before it).
+                    None if destination == GLOBAL && self.answer.is_none() => {
+                        let due = now_us + self.cannot_claim_delay_us();
+                        self.answer = Some((address_claimed(NULL_ADDRESS, self.name), due));
+                    }
+                    None => {}
                 }
                 None
             }
             Nm::Request { .. } => None,
             Nm::Claimed { source, name } => {
-                if name == self.name || source == NULL_ADDRESS {
-                    // Our own claim (bridged back), or another node's
-                    // Cannot Claim: nothing to contend.
+                if name == self.name {
+                    // Our NAME from another node (the caller passes on no
+                    // copy of our own claims): reported once; nothing to
+                    // contend, two equal NAMEs cannot arbitrate.
+                    if self.same_name_reported {
+                        return None;
+                    }
+                    self.same_name_reported = true;
+                    return Some(Event::SameName { source });
+                }
+                // A NAME holds one address: its claim frees the one it
+                // held before, its Cannot Claim frees it.
+                for t in self.taken.iter_mut().filter(|t| **t == Some(name)) {
+                    *t = None;
+                }
+                if source == NULL_ADDRESS {
                     return None;
                 }
-                self.taken[usize::from(source)] = true;
+                self.taken[usize::from(source)] = Some(name);
                 let address = self.address()?;
                 if source != address {
                     return None;
@@ -302,10 +385,12 @@ impl Claimer {
                 {
                     self.state = ClaimState::Claimed { address: next, since_us: now_us };
                     self.unsent = Some(address_claimed(next, self.name));
+                    self.claimed_from[usize::from(next)] = true;
                     return Some(Event::Moved { from: address, to: next, by: name });
                 }
                 self.state = ClaimState::Lost;
                 self.unsent = None;
+                self.claimed_from[usize::from(NULL_ADDRESS)] = true;
                 send(address_claimed(NULL_ADDRESS, self.name));
                 Some(Event::Lost { address, by: name })
             }
@@ -323,8 +408,16 @@ impl Claimer {
         let start = if (lo..=hi).contains(&from) { u16::from(from - lo) + 1 } else { 0 };
         (0..n)
             .map(|k| lo + ((start + k) % n) as u8)
-            .find(|&a| a != from && !self.taken[usize::from(a)] && a < NULL_ADDRESS && usable(a))
+            .find(|&a| a != from && self.taken[usize::from(a)].is_none() && a < NULL_ADDRESS && usable(a))
     }
+}
+
+/// SplitMix64's output function: a seed from a NAME.
+fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
 }
 
 #[cfg(test)]
@@ -427,7 +520,7 @@ mod tests {
         assert_eq!(c.sending_address(1_000_000), None);
         c.reclaim();
         assert_eq!(c.pending_claim(), None, "a lost address is not claimed again on reopen");
-        // A request is then answered with Cannot Claim.
+        // A request is then answered with Cannot Claim, when due.
         sent.clear();
         c.on_message(
             Nm::Request { source: 1, destination: GLOBAL, pgn: PGN_ADDRESS_CLAIMED },
@@ -435,7 +528,115 @@ mod tests {
             &any,
             &mut |f| sent.push(f),
         );
-        assert_eq!(sent, vec![address_claimed(NULL_ADDRESS, ours)]);
+        assert_eq!(sent, vec![], "not at once: after its delay");
+        assert_eq!(c.due_answer(40 + 153_000), Some(address_claimed(NULL_ADDRESS, ours)));
+    }
+
+    /// Lost, then a global Request at `t`: the delay of its answer (µs).
+    fn answer_delay(c: &mut Claimer, t: u64) -> u64 {
+        let mut sent = Vec::new();
+        let req = Nm::Request { source: 1, destination: GLOBAL, pgn: PGN_ADDRESS_CLAIMED };
+        c.on_message(req, t, &|_| true, &mut |f| sent.push(f));
+        assert_eq!(sent, vec![], "a Cannot Claim answer is never sent at once");
+        let delay = (0..=153_000).find(|d| c.due_answer(t + d).is_some()).expect("due within 153 ms");
+        assert_eq!(c.due_answer(t + delay), Some(address_claimed(NULL_ADDRESS, c.name)));
+        delay
+    }
+
+    fn lost(name: Name) -> Claimer {
+        let mut c = Claimer::start(name, 0x80, (128, 247), 0);
+        c.claim_sent(0);
+        let e = c.on_message(Nm::Claimed { source: 0x80, name: Name(0) }, 10, &|_| true, &mut |_| {});
+        assert_eq!(e, Some(Event::Lost { address: 0x80, by: Name(0) }));
+        c
+    }
+
+    #[test]
+    fn cannot_claim_answers_a_request_after_a_pseudo_random_delay_of_0_to_153_ms() {
+        let ours = fields().name();
+        let mut c = lost(ours);
+        let mut delays = Vec::new();
+        for k in 0..200u64 {
+            let t = 1_000_000 + k * 1_000_000;
+            let d = answer_delay(&mut c, t);
+            assert_eq!(d % CANNOT_CLAIM_STEP_US, 0, "0.6 ms steps: {d}");
+            // A second request while one answer waits changes nothing.
+            c.on_message(
+                Nm::Request { source: 2, destination: GLOBAL, pgn: PGN_ADDRESS_CLAIMED },
+                t + 1,
+                &|_| true,
+                &mut |_| panic!("sent at once"),
+            );
+            assert_eq!(c.due_answer(t + d), Some(address_claimed(NULL_ADDRESS, ours)));
+            if d > 0 {
+                assert_eq!(c.due_answer(t + d - 1), None);
+            }
+            c.answer_sent();
+            assert_eq!(c.due_answer(u64::MAX), None);
+            delays.push(d);
+        }
+        // Pseudo-random: spread over the range, not one value.
+        let distinct = {
+            let mut v = delays.clone();
+            v.sort_unstable();
+            v.dedup();
+            v.len()
+        };
+        assert!(distinct > 50, "{distinct} distinct delays in 200: {delays:?}");
+        assert!(delays.iter().any(|&d| d < 51_000) && delays.iter().any(|&d| d > 102_000), "{delays:?}");
+        // Deterministic per NAME, and another NAME draws other delays.
+        let again: Vec<u64> = {
+            let mut c = lost(ours);
+            (0..200u64)
+                .map(|k| {
+                    let d = answer_delay(&mut c, 1_000_000 + k * 1_000_000);
+                    c.answer_sent();
+                    d
+                })
+                .collect()
+        };
+        assert_eq!(again, delays);
+        let mut other = lost(Name(ours.0 + 1));
+        let theirs: Vec<u64> = (0..20u64)
+            .map(|k| {
+                let d = answer_delay(&mut other, 1_000_000 + k * 1_000_000);
+                other.answer_sent();
+                d
+            })
+            .collect();
+        assert_ne!(theirs, delays[..20]);
+        // A request to a specific address is not for a node without one.
+        let mut c = lost(ours);
+        let req = Nm::Request { source: 1, destination: 0x80, pgn: PGN_ADDRESS_CLAIMED };
+        c.on_message(req, 100, &|_| true, &mut |_| panic!("answered"));
+        assert_eq!(c.due_answer(u64::MAX), None);
+        // Holding an address, the answer is the claim, at once.
+        let mut c = Claimer::start(ours, 0x80, (128, 247), 0);
+        c.claim_sent(0);
+        let mut sent = Vec::new();
+        let req = Nm::Request { source: 1, destination: GLOBAL, pgn: PGN_ADDRESS_CLAIMED };
+        c.on_message(req, 100, &|_| true, &mut |f| sent.push(f));
+        assert_eq!(sent, vec![address_claimed(0x80, ours)]);
+        assert_eq!(c.due_answer(u64::MAX), None);
+    }
+
+    #[test]
+    fn a_claim_with_our_own_name_from_another_node_is_reported_once() {
+        let ours = fields().name();
+        let mut c = Claimer::start(ours, 0x80, (128, 247), 0);
+        c.claim_sent(0);
+        let mut sent = Vec::new();
+        let e = c.on_message(Nm::Claimed { source: 0x90, name: ours }, 10, &|_| true, &mut |f| sent.push(f));
+        assert_eq!(e, Some(Event::SameName { source: 0x90 }));
+        // Once: not again, for this address or another.
+        for source in [0x90, 0x80, NULL_ADDRESS] {
+            let e = c.on_message(Nm::Claimed { source, name: ours }, 20, &|_| true, &mut |f| sent.push(f));
+            assert_eq!(e, None);
+        }
+        // Nothing sent, the address kept, and 0x90 not counted as taken.
+        assert_eq!(sent, vec![]);
+        assert_eq!(c.sending_address(CLAIM_WAIT_US), Some(0x80));
+        assert!(c.claimed_from(0x80) && !c.claimed_from(0x90));
     }
 
     #[test]
@@ -456,5 +657,32 @@ mod tests {
         assert_eq!(c.sending_address(1000 + 250_000), None, "not before its claim is out");
         c.claim_sent(2000);
         assert_eq!(c.sending_address(2000 + 250_000), Some(0x83));
+        assert!(c.claimed_from(0x80) && c.claimed_from(0x83) && !c.claimed_from(0x81));
+    }
+
+    #[test]
+    fn a_move_skips_addresses_other_names_hold_and_not_those_they_left() {
+        let mut f = fields();
+        f.arbitrary_address_capable = true;
+        let ours = f.name();
+        let mut c = Claimer::start(ours, 0x80, (0x80, 0x84), 0);
+        c.claim_sent(0);
+        let seen = |c: &mut Claimer, source: u8, name: Name| {
+            assert_eq!(c.on_message(Nm::Claimed { source, name }, 0, &|_| true, &mut |_| {}), None);
+        };
+        // Name(7) claims 0x81, then moves to 0x82: 0x81 is free again.
+        seen(&mut c, 0x81, Name(7));
+        seen(&mut c, 0x82, Name(7));
+        // Name(8) claims 0x83, then cannot claim: 0x83 is free again.
+        seen(&mut c, 0x83, Name(8));
+        seen(&mut c, NULL_ADDRESS, Name(8));
+        // Name(9) holds 0x84.
+        seen(&mut c, 0x84, Name(9));
+        let e = c.on_message(Nm::Claimed { source: 0x80, name: Name(1) }, 10, &|_| true, &mut |_| {});
+        assert_eq!(e, Some(Event::Moved { from: 0x80, to: 0x81, by: Name(1) }));
+        // Name(1) at 0x80 and Name(7) at 0x82 hold theirs; the caller rules
+        // out 0x83 (our other NAME's, say): from 0x81 nothing is left.
+        let e = c.on_message(Nm::Claimed { source: 0x81, name: Name(2) }, 20, &|a| a != 0x83, &mut |_| {});
+        assert_eq!(e, Some(Event::Lost { address: 0x81, by: Name(2) }));
     }
 }

@@ -206,7 +206,7 @@ pub struct Plan {
     pub claims: Vec<PlannedClaim>,
     /// The range an arbitrary-address-capable NAME may move to.
     pub claim_range: (u8, u8),
-    /// `[[can.bridges]]`, for `check-config`.
+    /// `[[can.bridges]]`, for `check-config` and [`Plan::buses_meet`].
     pub bridges: Vec<crate::config::Bridge>,
     pub database: Database,
     pub dbc_names: Vec<String>,
@@ -392,11 +392,15 @@ fn resolve_buses(cfg: &Config) -> Result<(Vec<String>, ChannelBuses), ConfigErro
 /// bus a declared bridge copies them to, transitively (through
 /// interfaces no channel names too).
 fn reached(cfg: &Config, buses: &[String], sent: u64) -> u64 {
+    reached_through(&cfg.can.bridges, buses, sent)
+}
+
+fn reached_through(bridges: &[crate::config::Bridge], buses: &[String], sent: u64) -> u64 {
     let mut names: Vec<&str> =
         buses.iter().enumerate().filter(|(i, _)| sent & (1 << i) != 0).map(|(_, n)| n.as_str()).collect();
     loop {
         let before = names.len();
-        for b in &cfg.can.bridges {
+        for b in bridges {
             if names.contains(&b.from.as_str()) && !names.contains(&b.to.as_str()) {
                 names.push(&b.to);
             }
@@ -471,6 +475,20 @@ fn check_loop_guard(cfg: &Config, buses: &[String], channels: &[ChannelPlan]) ->
 }
 
 impl Plan {
+    /// The buses (a bit set of [`Plan::buses`]) that a frame sent on the
+    /// buses `sent` reaches: those and every bus the declared bridges copy
+    /// it to, transitively.
+    pub fn reached(&self, sent: u64) -> u64 {
+        reached_through(&self.bridges, &self.buses, sent)
+    }
+
+    /// Whether frames sent on bus `a` and frames sent on bus `b` can meet
+    /// on some bus (the same bus, or through the declared bridges): two
+    /// senders with one source address on such buses would collide there.
+    pub fn buses_meet(&self, a: usize, b: usize) -> bool {
+        a == b || self.reached(1 << a) & self.reached(1 << b) != 0
+    }
+
     /// Loads the DBC files of `cfg` and compiles every channel.
     pub fn compile(cfg: &Config) -> Result<Plan, ConfigError> {
         let (buses, channel_buses) = resolve_buses(cfg)?;

@@ -844,7 +844,8 @@ fn start_claims(ctx: &TxContext, b: usize, bus: &mut TxBus) {
     }
 }
 
-/// Sends the claims not yet out; each one's wait starts when it is.
+/// Sends the claims not yet out (each one's wait starts when it is) and
+/// the Cannot Claim Address answers that are due.
 fn send_pending_claims(
     ctx: &TxContext,
     b: usize,
@@ -857,6 +858,11 @@ fn send_pending_claims(
             && send_nm(ctx, socket, b, f, sent)
         {
             c.claim_sent(rt::clock::now_ns() / 1000);
+        }
+        if let Some(f) = c.due_answer(rt::clock::now_ns() / 1000)
+            && send_nm(ctx, socket, b, f, sent)
+        {
+            c.answer_sent();
         }
     }
 }
@@ -877,46 +883,93 @@ fn send_nm(
 }
 
 /// Reads and answers the network-management frames waiting on bus `b`.
-fn handle_nm(ctx: &TxContext, b: usize, bus: &mut TxBus, sent: &mut Option<rtrb::Producer<Recorded>>) {
-    let Some(socket) = &bus.socket else { return };
+fn handle_nm(ctx: &TxContext, b: usize, state: &mut [TxBus], sent: &mut Option<rtrb::Producer<Recorded>>) {
     for _ in 0..64 {
+        let Some(socket) = &state[b].socket else { return };
         let Some((id, data, n)) = socket.try_receive() else { return };
         let now_ns = rt::clock::now_ns();
         ctx.record(sent, now_ns, b, id, true, &data[..n]);
         let Some(nm) = j1939::parse(id, &data[..n]) else { continue };
-        let held: Vec<u8> = bus.claims.iter().filter_map(j1939::Claimer::address).collect();
-        for c in bus.claims.iter_mut() {
-            let configured = c.configured;
-            let others: Vec<u8> = held.iter().copied().filter(|a| Some(*a) != c.address()).collect();
-            let usable = |to: u8| ctx.usable(configured, to, &others);
-            let mut answers = Vec::new();
-            let event = c.on_message(nm, now_ns / 1000, &usable, &mut |f| answers.push(f));
-            for f in answers {
-                send_nm(ctx, socket, b, f, sent);
+        let answers = on_nm(ctx, b, state, nm, now_ns / 1000);
+        let Some(socket) = &state[b].socket else { return };
+        for f in answers {
+            send_nm(ctx, socket, b, f, sent);
+        }
+    }
+}
+
+/// A network-management message received on bus `b` at `now_us`, given
+/// to each claim of that bus; returns the frames to send on it at once.
+/// An arbitrary-address-capable claim that loses its address never moves
+/// to one our other NAMEs hold on a bus whose frames meet this one's
+/// (the same bus, or one a declared bridge joins to it), nor to one
+/// another node's claim on this bus holds. A claim with one of our NAMEs
+/// that a bridge may have copied here from another of our buses is our
+/// own; from anywhere else it is another unit with our identity.
+fn on_nm(ctx: &TxContext, b: usize, state: &mut [TxBus], nm: j1939::Nm, now_us: u64) -> Vec<j1939::NmFrame> {
+    let plan = ctx.plan;
+    // Our NAMEs' addresses where their frames meet this bus's, and the
+    // NAME whose own claim this frame may be (sent on another bus that
+    // reaches this one, from an address that claimer claimed there).
+    let mut held: Vec<(j1939::Name, u8)> = Vec::new();
+    let mut echo_of: Option<j1939::Name> = None;
+    for (x, bus) in state.iter().enumerate() {
+        let meets = plan.buses_meet(x, b);
+        let reaches_here = x != b && plan.reached(1 << x) & (1 << b) != 0;
+        for c in &bus.claims {
+            if meets && let Some(a) = c.address() {
+                held.push((c.name, a));
             }
-            let interface = ctx.plan.buses[b].as_str();
-            match event {
-                Some(j1939::Event::Lost { address, by }) => {
-                    let line = format!(
-                        "J1939: source address {address} on {interface} taken by NAME 0x{:016X}: Cannot Claim \
-                         Address sent; estimates from it are not transmitted",
-                        by.0
-                    );
-                    tracing::error!("{line}");
-                    let _ = super::notify::status(&line);
-                }
-                Some(j1939::Event::Moved { from, to, by }) => {
-                    let line = format!(
-                        "J1939: source address {from} on {interface} taken by NAME 0x{:016X}; claimed {to} instead",
-                        by.0
-                    );
-                    tracing::warn!("{line}");
-                    let _ = super::notify::status(&line);
-                }
-                None => {}
+            if reaches_here
+                && let j1939::Nm::Claimed { source, name } = nm
+                && name == c.name
+                && c.claimed_from(source)
+            {
+                echo_of = Some(name);
             }
         }
     }
+    let interface = plan.buses[b].as_str();
+    let mut answers = Vec::new();
+    for c in state[b].claims.iter_mut() {
+        if echo_of == Some(c.name) {
+            continue;
+        }
+        let configured = c.configured;
+        let others: Vec<u8> = held.iter().filter(|(n, _)| *n != c.name).map(|&(_, a)| a).collect();
+        let usable = |to: u8| ctx.usable(configured, to, &others);
+        let event = c.on_message(nm, now_us, &usable, &mut |f| answers.push(f));
+        match event {
+            Some(j1939::Event::Lost { address, by }) => {
+                let line = format!(
+                    "J1939: source address {address} on {interface} taken by NAME 0x{:016X}: Cannot Claim \
+                     Address sent; estimates from it are not transmitted",
+                    by.0
+                );
+                tracing::error!("{line}");
+                let _ = super::notify::status(&line);
+            }
+            Some(j1939::Event::Moved { from, to, by }) => {
+                let line = format!(
+                    "J1939: source address {from} on {interface} taken by NAME 0x{:016X}; claimed {to} instead",
+                    by.0
+                );
+                tracing::warn!("{line}");
+                let _ = super::notify::status(&line);
+            }
+            Some(j1939::Event::SameName { source }) => {
+                let line = format!(
+                    "J1939: another node on {interface} claims source address {source} with this daemon's own \
+                     NAME 0x{:016X}: two units share one identity; give each its own [j1939] identity_number",
+                    c.name.0
+                );
+                tracing::warn!("{line}");
+                let _ = super::notify::status(&line);
+            }
+            None => {}
+        }
+    }
+    answers
 }
 
 /// The transmit task: every period, answers the J1939 network management
@@ -954,11 +1007,12 @@ async fn transmit(
         if check {
             last_check = now;
         }
-        for (b, bus) in state.iter_mut().enumerate() {
+        for b in 0..state.len() {
             // Only the buses something is sent on.
             if sends_on & (1 << b) == 0 {
                 continue;
             }
+            let bus = &mut state[b];
             let interface = buses[b].as_str();
             if bus.socket.as_ref().is_some_and(|s| check && s.vanished(interface)) {
                 tracing::warn!(interface, "CAN interface lost for output; reopening");
@@ -980,8 +1034,10 @@ async fn transmit(
                     }
                 }
             }
-            handle_nm(&ctx, b, bus, sent);
-            send_pending_claims(&ctx, b, bus, sent);
+            // The claims of the other buses too: a move must not take an
+            // address our other NAMEs hold where the buses meet.
+            handle_nm(&ctx, b, &mut state, sent);
+            send_pending_claims(&ctx, b, &mut state[b], sent);
         }
         let now_us = rt::clock::now_ns() / 1000;
         while let Some(TxFrame { frame: f, expires_ns }) = next_fresh(ring, rt::clock::now_ns(), counters) {
@@ -1289,5 +1345,103 @@ mod tests {
         // A frame exactly at its expiry time is still current.
         tx.push(TxFrame { frame: out(700), expires_ns: 710 * period_ns }).expect("room");
         assert!(next_fresh(&mut rx, 710 * period_ns, &counters).is_some());
+    }
+
+    /// The plan of `body` after a `[can]` section on can0 with the bundled DBC.
+    fn plan_of(body: &str) -> Plan {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("c.toml");
+        let dbc = concat!(env!("CARGO_MANIFEST_DIR"), "/dbc/epb-estimator.dbc");
+        std::fs::write(&path, format!("[can]\ninterface = \"can0\"\ndbc = [\"{dbc}\"]\n{body}"))
+            .expect("write");
+        let cfg = crate::config::Config::load_with_env(Some(&path), std::iter::empty()).expect("config");
+        Plan::compile(&cfg).expect("plan")
+    }
+
+    /// The transmitter's buses with their claims started and sent (no sockets).
+    fn claimed(ctx: &TxContext) -> Vec<TxBus> {
+        let now = std::time::Instant::now();
+        let mut state: Vec<TxBus> = ctx
+            .plan
+            .buses
+            .iter()
+            .map(|_| TxBus { socket: None, backoff: BACKOFF_MIN, retry_at: now, claims: Vec::new() })
+            .collect();
+        for (b, bus) in state.iter_mut().enumerate() {
+            start_claims(ctx, b, bus);
+            bus.claims.iter_mut().for_each(|c| c.claim_sent(0));
+        }
+        state
+    }
+
+    const J1939_AAC: &str = "[j1939]\naddress_claim = true\narbitrary_address_capable = true\n\
+                             address_range_min = 128\naddress_range_max = 131\n";
+
+    #[test]
+    fn a_move_skips_the_addresses_of_our_other_names_where_the_buses_meet() {
+        // Channel a sends from 0x80 on can1, channel b from 0x81 on can2,
+        // and a bridge copies can2 onto can1: 0x81 is ours on can1 too.
+        let plan = plan_of(&format!(
+            "[[can.bridges]]\nfrom = \"can2\"\nto = \"can1\"\n{J1939_AAC}\
+             [[channels]]\nname = \"a\"\ninput_match = \"pgn\"\noutput_interfaces = [\"can1\"]\n\
+             [[channels]]\nname = \"b\"\ninput_match = \"pgn\"\noutput_source_address = 0x81\n\
+             output_interfaces = [\"can2\"]\n"
+        ));
+        assert_eq!(plan.buses, ["can0", "can1", "can2"]);
+        assert!(plan.buses_meet(1, 2) && plan.buses_meet(2, 1) && !plan.buses_meet(0, 1));
+        let counters = Counters::default();
+        let ctx = TxContext { plan: &plan, counters: &counters, realtime_offset_ns: 0 };
+        let mut state = claimed(&ctx);
+        let (a, b) = (state[1].claims[0].name, state[2].claims[0].name);
+        assert_eq!((state[1].claims.len(), state[2].claims.len()), (1, 1));
+        assert_eq!(state[2].claims[0].address(), Some(0x81));
+        // Another node claims 0x82 on can1; then a lower NAME takes 0x80:
+        // not 0x81 (our b's, bridged here), not 0x82 (the other node's).
+        let other = j1939::Nm::Claimed { source: 0x82, name: j1939::Name(5) };
+        assert!(on_nm(&ctx, 1, &mut state, other, 100).is_empty());
+        let lower = j1939::Nm::Claimed { source: 0x80, name: j1939::Name(1) };
+        assert!(on_nm(&ctx, 1, &mut state, lower, 200).is_empty());
+        assert_eq!(state[1].claims[0].address(), Some(0x83));
+        assert_eq!(state[1].claims[0].pending_claim(), Some(j1939::address_claimed(0x83, a)));
+        // The other way round: can1's frames do not reach can2, but they
+        // meet can2's on can1: b losing 0x81 on can2 cannot take 0x83
+        // (a's now), and 0x82 is free on can2 (claimed on can1 only).
+        let lower = j1939::Nm::Claimed { source: 0x81, name: j1939::Name(1) };
+        assert!(on_nm(&ctx, 2, &mut state, lower, 300).is_empty());
+        assert_eq!(state[2].claims[0].address(), Some(0x82));
+        assert_eq!(state[2].claims[0].pending_claim(), Some(j1939::address_claimed(0x82, b)));
+    }
+
+    #[test]
+    fn our_own_name_from_elsewhere_is_reported_and_its_bridged_copy_is_not() {
+        // Channel a sends from 0x80 on can1 and can2; can2 is bridged onto can1.
+        let plan = plan_of(&format!(
+            "[[can.bridges]]\nfrom = \"can2\"\nto = \"can1\"\n{J1939_AAC}\
+             [[channels]]\nname = \"a\"\ninput_match = \"pgn\"\noutput_interfaces = [\"can1\", \"can2\"]\n"
+        ));
+        let counters = Counters::default();
+        let ctx = TxContext { plan: &plan, counters: &counters, realtime_offset_ns: 0 };
+        let mut state = claimed(&ctx);
+        let ours = state[1].claims[0].name;
+        assert_eq!(state[2].claims[0].name, ours);
+        let same = |source| j1939::Nm::Claimed { source, name: ours };
+        // On can1, our claim from can2 comes back through the bridge: ours.
+        assert!(on_nm(&ctx, 1, &mut state, same(0x80), 100).is_empty());
+        assert_eq!(state[1].claims[0].address(), Some(0x80));
+        // From another address it is another unit: reported (once).
+        assert!(on_nm(&ctx, 1, &mut state, same(0x90), 200).is_empty());
+        let e = state[1].claims[0].on_message(same(0x91), 300, &|_| true, &mut |_| {});
+        assert_eq!(e, None, "reported already");
+        // On can2 nothing is bridged in: our NAME from 0x80 is another
+        // unit's claim (the claimer reports it; a later one is not).
+        assert!(on_nm(&ctx, 2, &mut state, same(0x80), 400).is_empty());
+        let e = state[2].claims[0].on_message(same(0x80), 500, &|_| true, &mut |_| {});
+        assert_eq!(e, None, "reported already");
+        // The bridged copy left can1's report to come: a fresh claimer
+        // reports the first claim from elsewhere.
+        let mut fresh = claimed(&ctx);
+        assert!(on_nm(&ctx, 1, &mut fresh, same(0x80), 100).is_empty());
+        let e = fresh[1].claims[0].on_message(same(0x90), 200, &|_| true, &mut |_| {});
+        assert_eq!(e, Some(j1939::Event::SameName { source: 0x90 }));
     }
 }
