@@ -134,6 +134,10 @@ pub struct Counters {
     /// logged): every output frame not sent, every input frame dropped.
     dropped_frames_total: AtomicU64,
     pub dropped_inputs_total: AtomicU64,
+    /// CLOCK_MONOTONIC at the start of the transmitter's latest pass (0
+    /// before its first): the loop keeps a stall's Overrun until the
+    /// transmitter has run after it (see `LoopBody::tick`).
+    pub tx_pass_ns: AtomicU64,
 }
 
 impl Counters {
@@ -343,6 +347,9 @@ pub struct LoopBody {
     catch_up_late_ns: u64,
     stall_late_ns: u64,
     stall_tick: u64,
+    /// CLOCK_MONOTONIC when the latest late wake was taken (its ticks
+    /// being stepped through).
+    stall_wake_ns: u64,
     min_message_period_ns: u64,
     #[cfg(feature = "fault-injection")]
     fault: super::fault::Fault,
@@ -386,6 +393,7 @@ impl LoopBody {
             catch_up_late_ns: 0,
             stall_late_ns: 0,
             stall_tick: 0,
+            stall_wake_ns: 0,
             min_message_period_ns: plan
                 .channels
                 .iter()
@@ -498,6 +506,7 @@ impl LoopBody {
             if !in_window || tick.wake_latency_ns >= self.stall_late_ns {
                 self.stall_late_ns = tick.wake_latency_ns;
                 self.stall_tick = tick.index;
+                self.stall_wake_ns = rt::clock::now_ns();
             }
             self.catch_up_late_ns = self.stall_late_ns.max(tick.wake_latency_ns);
         } else {
@@ -507,9 +516,18 @@ impl LoopBody {
         // the stall's window (one shortest output period after its last
         // tick): a frame emitted then may still be dropped by a transmitter
         // that is itself catching up, and the first one that gets out must
-        // say Overrun. So one or two frames say it, never none.
-        let in_stall_window =
-            self.stall_late_ns >= self.min_message_period_ns && tick.index <= self.stall_tick + window_ticks;
+        // say Overrun. So one or two frames say it, never none. The window
+        // also lasts until the transmitter has begun a pass after the
+        // stall's wake: on a CPU it shares with this loop (a one-CPU box,
+        // SCHED_FIFO here and the transmitter at normal priority) it may
+        // get to run only tens of ms after the loop caught up, and would
+        // then drop as stale every frame that said Overrun. (A transmitter
+        // that never ran, as in tests that drive this body alone, holds
+        // nothing.)
+        let tx_pass_ns = counters.tx_pass_ns.load(Ordering::Relaxed);
+        let tx_behind = tx_pass_ns != 0 && tx_pass_ns < self.stall_wake_ns;
+        let in_stall_window = self.stall_late_ns >= self.min_message_period_ns
+            && (tick.index <= self.stall_tick + window_ticks || tx_behind);
         let health = LoopHealth {
             deadline_misses: tick.missed_total,
             wake_latency_ns: tick.wake_latency_ns,
@@ -1002,6 +1020,7 @@ async fn transmit(
     let mut last_check = std::time::Instant::now();
     loop {
         tick.tick().await;
+        counters.tx_pass_ns.store(rt::clock::now_ns().max(1), Ordering::Relaxed);
         let now = std::time::Instant::now();
         let check = now.duration_since(last_check) >= Duration::from_millis(100);
         if check {
@@ -1320,6 +1339,59 @@ mod tests {
         }
         let short: Vec<TxFrame> = std::iter::from_fn(|| ports.out.pop().ok()).collect();
         assert!(short.iter().any(|f| f.frame.period_ticks == 10 && f.expires_ns > 0), "{short:?}");
+    }
+
+    #[test]
+    fn a_stall_keeps_its_overrun_until_the_transmitter_has_run_after_it() {
+        let cfg = crate::config::Config::load_with_env(None, std::iter::empty()).expect("config");
+        let plan = Plan::compile(&cfg).expect("plan");
+        let (mut body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, 1_000_000_000, 0);
+        let tick = |index, catch_up, wake_latency_ns| rt::LoopTick {
+            index,
+            catch_up,
+            wake_latency_ns,
+            missed_total: 0,
+        };
+        let mut frame = [0u8; 64];
+        let n = plan.channels[0].input_frame(500.0, 0, &mut frame);
+        let (id, ext) = (plan.channels[0].route.id, plan.channels[0].route.extended);
+        ports.inputs.publish(0, 1_000_000_000, id, ext, &frame[..n]);
+        // A transmitter that has run, before the stall.
+        ports.counters.tx_pass_ns.store(1, Ordering::Relaxed);
+        for k in 0..100 {
+            let _ = body.tick(tick(k, false, 20_000));
+        }
+        let _ = std::iter::from_fn(|| ports.out.pop().ok()).count();
+        // A 600 ms late wake, then on-time ticks far past the stall's
+        // 10-tick window, the transmitter not yet run again: every
+        // EPBE_Pressure says Overrun (the transmitter may drop any of them).
+        for k in 100..700 {
+            let _ = body.tick(tick(k, true, 600_000_000));
+        }
+        for k in 700..=760 {
+            let _ = body.tick(tick(k, false, 20_000));
+        }
+        let status = |f: &TxFrame| f.frame.data[4] >> 4;
+        let pressure = |v: Vec<TxFrame>| -> Vec<TxFrame> {
+            v.into_iter().filter(|f| f.frame.id == 0x0CFF_3080 && f.expires_ns > 0).collect()
+        };
+        let held = pressure(std::iter::from_fn(|| ports.out.pop().ok()).collect());
+        assert!(held.len() >= 5, "{} frames", held.len());
+        assert!(held.iter().all(|f| status(f) == 4), "{:?}", held.iter().map(status).collect::<Vec<_>>());
+        // The transmitter runs: the next frame says Overrun and clears it.
+        ports.counters.tx_pass_ns.store(rt::clock::now_ns(), Ordering::Relaxed);
+        for k in 761..=820 {
+            let _ = body.tick(tick(k, false, 20_000));
+        }
+        let after = pressure(std::iter::from_fn(|| ports.out.pop().ok()).collect());
+        assert!(after.len() >= 5, "{} frames", after.len());
+        assert_eq!(status(&after[0]), 4);
+        // (The input of this test is stale by now: InputStale, not Overrun.)
+        assert!(
+            after[1..].iter().all(|f| status(f) == 1),
+            "{:?}",
+            after.iter().map(status).collect::<Vec<_>>()
+        );
     }
 
     #[test]
