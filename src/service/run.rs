@@ -134,10 +134,10 @@ pub struct Counters {
     /// logged): every output frame not sent, every input frame dropped.
     dropped_frames_total: AtomicU64,
     pub dropped_inputs_total: AtomicU64,
-    /// CLOCK_MONOTONIC at the start of the transmitter's latest pass (0
-    /// before its first): the loop keeps a stall's Overrun until the
-    /// transmitter has run after it (see `LoopBody::tick`).
-    pub tx_pass_ns: AtomicU64,
+    /// 1 + the tick of the newest EPBE_Pressure frame the transmitter has
+    /// sent (0 before its first): the loop keeps a stall's Overrun until
+    /// one computed after the stall is out (see `LoopBody::tick`).
+    pub tx_pressure_tick: AtomicU64,
 }
 
 impl Counters {
@@ -155,6 +155,8 @@ impl Counters {
 pub struct TxFrame {
     pub frame: OutFrame,
     pub expires_ns: u64,
+    /// A channel's EPBE_Pressure (the message whose status says Overrun).
+    pub pressure: bool,
 }
 
 /// Initial and largest wait before reopening the interface.
@@ -347,10 +349,9 @@ pub struct LoopBody {
     catch_up_late_ns: u64,
     stall_late_ns: u64,
     stall_tick: u64,
-    /// CLOCK_MONOTONIC when the latest late wake was taken (its ticks
-    /// being stepped through).
-    stall_wake_ns: u64,
     min_message_period_ns: u64,
+    /// Per channel, the ID of its EPBE_Pressure as the engine sends it.
+    pressure_ids: Vec<u32>,
     #[cfg(feature = "fault-injection")]
     fault: super::fault::Fault,
 }
@@ -393,7 +394,7 @@ impl LoopBody {
             catch_up_late_ns: 0,
             stall_late_ns: 0,
             stall_tick: 0,
-            stall_wake_ns: 0,
+            pressure_ids: plan.channels.iter().map(|c| c.pressure.0.id).collect(),
             min_message_period_ns: plan
                 .channels
                 .iter()
@@ -506,7 +507,6 @@ impl LoopBody {
             if !in_window || tick.wake_latency_ns >= self.stall_late_ns {
                 self.stall_late_ns = tick.wake_latency_ns;
                 self.stall_tick = tick.index;
-                self.stall_wake_ns = rt::clock::now_ns();
             }
             self.catch_up_late_ns = self.stall_late_ns.max(tick.wake_latency_ns);
         } else {
@@ -517,15 +517,15 @@ impl LoopBody {
         // tick): a frame emitted then may still be dropped by a transmitter
         // that is itself catching up, and the first one that gets out must
         // say Overrun. So one or two frames say it, never none. The window
-        // also lasts until the transmitter has begun a pass after the
-        // stall's wake: on a CPU it shares with this loop (a one-CPU box,
-        // SCHED_FIFO here and the transmitter at normal priority) it may
-        // get to run only tens of ms after the loop caught up, and would
-        // then drop as stale every frame that said Overrun. (A transmitter
-        // that never ran, as in tests that drive this body alone, holds
-        // nothing.)
-        let tx_pass_ns = counters.tx_pass_ns.load(Ordering::Relaxed);
-        let tx_behind = tx_pass_ns != 0 && tx_pass_ns < self.stall_wake_ns;
+        // also lasts until the transmitter has sent an EPBE_Pressure
+        // computed after the stall (all of them say Overrun until then): on
+        // a CPU it shares with this loop (a one-CPU box, SCHED_FIFO here
+        // and the transmitter at normal priority) it may get to run only
+        // tens of ms after the loop caught up, and would then drop as stale
+        // every frame of the window. (A transmitter that never sent one, as
+        // in tests that drive this body alone, holds nothing.)
+        let sent = counters.tx_pressure_tick.load(Ordering::Relaxed);
+        let tx_behind = sent != 0 && sent <= self.stall_tick + 1;
         let in_stall_window = self.stall_late_ns >= self.min_message_period_ns
             && (tick.index <= self.stall_tick + window_ticks || tx_behind);
         let health = LoopHealth {
@@ -537,7 +537,8 @@ impl LoopBody {
         };
         let (base_ns, period_ns, out_tx) = (self.base_ns, self.period_ns, &mut self.out_tx);
         let late_ns = self.catch_up_late_ns;
-        self.engine.step(health, &mut |_, f| {
+        let pressure_ids = &self.pressure_ids;
+        self.engine.step(health, &mut |ch, f| {
             let message_period_ns = u64::from(f.period_ticks) * period_ns;
             let expires_ns = if late_ns >= message_period_ns {
                 0
@@ -549,7 +550,10 @@ impl LoopBody {
             // the ring ahead of the current ones.
             if expires_ns == 0 {
                 counters.drop_frames(&counters.tx_stale, 1);
-            } else if out_tx.push(TxFrame { frame: *f, expires_ns }).is_err() {
+            } else if out_tx
+                .push(TxFrame { frame: *f, expires_ns, pressure: pressure_ids.get(ch) == Some(&f.id) })
+                .is_err()
+            {
                 counters.drop_frames(&counters.out_ring_full, 1);
             }
         });
@@ -1020,7 +1024,6 @@ async fn transmit(
     let mut last_check = std::time::Instant::now();
     loop {
         tick.tick().await;
-        counters.tx_pass_ns.store(rt::clock::now_ns().max(1), Ordering::Relaxed);
         let now = std::time::Instant::now();
         let check = now.duration_since(last_check) >= Duration::from_millis(100);
         if check {
@@ -1059,7 +1062,9 @@ async fn transmit(
             send_pending_claims(&ctx, b, &mut state[b], sent);
         }
         let now_us = rt::clock::now_ns() / 1000;
-        while let Some(TxFrame { frame: f, expires_ns }) = next_fresh(ring, rt::clock::now_ns(), counters) {
+        while let Some(TxFrame { frame: f, expires_ns, pressure }) =
+            next_fresh(ring, rt::clock::now_ns(), counters)
+        {
             // The time of the tick it was computed for (its expiry less its
             // message's period), as `replay` stamps its outputs.
             let tick_ns = expires_ns.saturating_sub(u64::from(f.period_ticks) * u64::from(period_us) * 1000);
@@ -1088,6 +1093,9 @@ async fn transmit(
                 match socket.try_send(id, f.extended, f.payload()) {
                     Ok(Sent::Sent) => {
                         counters.tx_sent.fetch_add(1, Ordering::Relaxed);
+                        if pressure {
+                            counters.tx_pressure_tick.fetch_max(f.tick + 1, Ordering::Relaxed);
+                        }
                         ctx.record(sent, tick_ns, b, id, f.extended, f.payload());
                     }
                     Ok(Sent::Dropped) => counters.drop_frames(&counters.tx_dropped, 1),
@@ -1342,7 +1350,7 @@ mod tests {
     }
 
     #[test]
-    fn a_stall_keeps_its_overrun_until_the_transmitter_has_run_after_it() {
+    fn a_stall_keeps_its_overrun_until_the_transmitter_has_sent_a_pressure_frame_after_it() {
         let cfg = crate::config::Config::load_with_env(None, std::iter::empty()).expect("config");
         let plan = Plan::compile(&cfg).expect("plan");
         let (mut body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, 1_000_000_000, 0);
@@ -1356,15 +1364,15 @@ mod tests {
         let n = plan.channels[0].input_frame(500.0, 0, &mut frame);
         let (id, ext) = (plan.channels[0].route.id, plan.channels[0].route.extended);
         ports.inputs.publish(0, 1_000_000_000, id, ext, &frame[..n]);
-        // A transmitter that has run, before the stall.
-        ports.counters.tx_pass_ns.store(1, Ordering::Relaxed);
+        // A transmitter that has sent tick 0's EPBE_Pressure, before the stall.
+        ports.counters.tx_pressure_tick.store(1, Ordering::Relaxed);
         for k in 0..100 {
             let _ = body.tick(tick(k, false, 20_000));
         }
         let _ = std::iter::from_fn(|| ports.out.pop().ok()).count();
         // A 600 ms late wake, then on-time ticks far past the stall's
-        // 10-tick window, the transmitter not yet run again: every
-        // EPBE_Pressure says Overrun (the transmitter may drop any of them).
+        // 10-tick window, the transmitter not having sent a frame since:
+        // every EPBE_Pressure says Overrun (it may drop any of them).
         for k in 100..700 {
             let _ = body.tick(tick(k, true, 600_000_000));
         }
@@ -1378,9 +1386,18 @@ mod tests {
         let held = pressure(std::iter::from_fn(|| ports.out.pop().ok()).collect());
         assert!(held.len() >= 5, "{} frames", held.len());
         assert!(held.iter().all(|f| status(f) == 4), "{:?}", held.iter().map(status).collect::<Vec<_>>());
-        // The transmitter runs: the next frame says Overrun and clears it.
-        ports.counters.tx_pass_ns.store(rt::clock::now_ns(), Ordering::Relaxed);
-        for k in 761..=820 {
+        // The transmitter sends one of them (an older EPBE_Pressure, of
+        // the stall's own tick 699, holds nothing): the next frame says
+        // Overrun and clears it.
+        ports.counters.tx_pressure_tick.store(699 + 1, Ordering::Relaxed);
+        for k in 761..=770 {
+            let _ = body.tick(tick(k, false, 20_000));
+        }
+        let still = pressure(std::iter::from_fn(|| ports.out.pop().ok()).collect());
+        assert!(!still.is_empty() && still.iter().all(|f| status(f) == 4));
+        assert!(held.iter().all(|f| f.pressure) && still.iter().all(|f| f.pressure));
+        ports.counters.tx_pressure_tick.store(held[0].frame.tick + 1, Ordering::Relaxed);
+        for k in 771..=830 {
             let _ = body.tick(tick(k, false, 20_000));
         }
         let after = pressure(std::iter::from_fn(|| ports.out.pop().ok()).collect());
@@ -1403,7 +1420,7 @@ mod tests {
         for k in (0..=600).step_by(10) {
             let f = out(k);
             let expires_ns = (f.tick + u64::from(f.period_ticks)) * period_ns;
-            tx.push(TxFrame { frame: f, expires_ns }).expect("room");
+            tx.push(TxFrame { frame: f, expires_ns, pressure: true }).expect("room");
         }
         let counters = Counters::default();
         let now_ns = 605 * period_ns;
@@ -1415,7 +1432,7 @@ mod tests {
         assert_eq!(counters.tx_stale.load(Ordering::Relaxed), 60);
         assert_eq!(counters.dropped_frames_total.load(Ordering::Relaxed), 60);
         // A frame exactly at its expiry time is still current.
-        tx.push(TxFrame { frame: out(700), expires_ns: 710 * period_ns }).expect("room");
+        tx.push(TxFrame { frame: out(700), expires_ns: 710 * period_ns, pressure: true }).expect("room");
         assert!(next_fresh(&mut rx, 710 * period_ns, &counters).is_some());
     }
 
