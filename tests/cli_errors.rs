@@ -208,6 +208,17 @@ fn bad_configurations_and_dbcs_exit_78_naming_the_key() {
             vec!["valid_min_kpa"],
         ),
         ("sa.toml", None, format!("{ch}input_source_address = 0x2D\n"), vec!["input_source_address"]),
+        // A big piston with a late contact clamps with about 55 kN vented,
+        // beyond EPBE_SettledClampForce's 32120 N: refused, not saturated.
+        (
+            "force-range.toml",
+            None,
+            format!(
+                "[model]\npiston_area_cm2 = 500\nthreshold_kpa = 1400\ncontact_kpa = 1000\n\
+                 brake_stiffness_kn_per_m = 100000\nchamber_volume_l = 5\n{ch}"
+            ),
+            vec!["EPBE_Prediction.EPBE_SettledClampForce", "32120 N", "widen"],
+        ),
         (
             "same-ids.toml",
             None,

@@ -7,6 +7,7 @@ use std::fmt::Write as _;
 
 use crate::can::codec::{Database, MessagePlan, SignalPlan, j1939_pgn};
 use crate::config::{BUNDLED_DBC, BUNDLED_DBC_NAME, Config, ConfigError, DbcSource, InputMatch};
+use crate::model::piston::{clamp_force_n, x_release};
 use crate::model::{Model, ModelParams};
 
 /// The largest output frame: classic CAN.
@@ -277,6 +278,57 @@ pub struct Plan {
 
 fn invalid(cfg: &Config, reason: String) -> ConfigError {
     ConfigError::Invalid { file: cfg.origin.clone(), reason }
+}
+
+/// Refuses an output signal that cannot carry the largest value the model
+/// can give it: the encoder saturates, so a clamp force beyond the DBC's
+/// range would go out as the range's top, marked Valid, and be wrong
+/// without a word. The bounds are the model's: the play operator keeps the
+/// stroke at or below the supply branch's x_rel(pg − H) (docs/model.md
+/// §5.3), and the chamber never falls below the lowest input accepted
+/// (`valid_min_kpa`, or atmosphere if that is above it), so the stroke and
+/// the clamp force are largest there.
+fn check_ranges(
+    cfg: &Config,
+    at: &str,
+    model: &Model,
+    valid_min_kpa: f64,
+    mechanics: &(OutputMessage, MechanicsSignals),
+    prediction: Option<&(OutputMessage, PredictionSignals)>,
+    command: Option<&(OutputMessage, CommandSignals)>,
+) -> Result<(), ConfigError> {
+    let d = model.derived();
+    let lowest_pa = valid_min_kpa.min(0.0) * 1e3 - d.hysteresis_pa;
+    let stroke_m = x_release(d, lowest_pa).0;
+    let stroke_mm = stroke_m * 1e3;
+    let force_n = clamp_force_n(d, stroke_m);
+    const STROKE_FROM: &str = "the stroke at valid_min_kpa, or 0 kPa, less the hysteresis";
+    const FORCE_FROM: &str = "the clamp force at valid_min_kpa, or 0 kPa, less the hysteresis";
+    let mut checks = vec![
+        (&mechanics.0.name, &mechanics.1.stroke, stroke_mm, "mm", STROKE_FROM),
+        (&mechanics.0.name, &mechanics.1.clamp_force, force_n, "N", FORCE_FROM),
+    ];
+    if let Some((msg, sig)) = prediction {
+        checks.push((&msg.name, &sig.settled_clamp_force, force_n, "N", FORCE_FROM));
+    }
+    if let Some((msg, sig)) = command {
+        checks.push((&msg.name, &sig.target, force_n, "N", FORCE_FROM));
+    }
+    for (message, signal, largest, unit, from) in checks {
+        let Some(top) = signal.largest_value() else { continue };
+        // Half a raw step of slack: the encoder rounds to the nearest.
+        if largest > top + signal.factor().abs() / 2.0 {
+            return Err(invalid(
+                cfg,
+                format!(
+                    "{at}: {message}.{} carries at most {top} {unit}, but the model reaches {largest:.0} {unit} \
+                     ({from}): widen the signal's range or factor in the DBC, or check the [model] keys",
+                    signal.name()
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// A signal of `msg` by role: the exact name, else the one ending in `_role`.
@@ -919,6 +971,15 @@ impl Plan {
             let model = Model::with_tick(&ch.model, f64::from(period_us) * 1e-6).map_err(|source| {
                 ConfigError::Model { file: cfg.origin.clone(), section: format!("{at} model"), source }
             })?;
+            check_ranges(
+                cfg,
+                &at,
+                &model,
+                s.valid_min_kpa,
+                &mechanics,
+                prediction.as_ref(),
+                command.as_ref(),
+            )?;
             channels.push(ChannelPlan {
                 name: s.name.clone(),
                 input_message: input_msg.name.clone(),

@@ -195,6 +195,22 @@ impl SignalPlan {
         &self.choices
     }
 
+    /// The largest physical value an encoded frame can carry: the top of
+    /// the valid raw range, below the all-ones "not available" pattern (for
+    /// a negative factor, the bottom of the raw range). `None` for float
+    /// signals, which are not saturated.
+    pub fn largest_value(&self) -> Option<f64> {
+        if matches!(self.kind, ValueKind::Float32 | ValueKind::Float64) {
+            return None;
+        }
+        let mut hi = self.raw_hi;
+        if self.kind == ValueKind::Unsigned && hi == i128::from(self.mask) {
+            hi -= 1;
+        }
+        let raw = if self.factor >= 0.0 { hi } else { self.raw_lo };
+        Some(raw as f64 * self.factor + self.offset)
+    }
+
     /// The byte an 8-bit signal fills exactly, in either byte order.
     pub fn first_byte_if_whole(&self) -> Option<usize> {
         (self.length == 8 && self.first_bit.is_multiple_of(8)).then_some(usize::from(self.first_bit / 8))
