@@ -208,7 +208,7 @@ fn bad_configurations_and_dbcs_exit_78_naming_the_key() {
             vec!["valid_min_kpa"],
         ),
         ("sa.toml", None, format!("{ch}input_source_address = 0x2D\n"), vec!["input_source_address"]),
-        // A big piston with a late contact clamps with about 55 kN vented,
+        // A big piston with a late contact clamps with about 52 kN vented,
         // beyond EPBE_SettledClampForce's 32120 N: refused, not saturated.
         (
             "force-range.toml",

@@ -283,11 +283,13 @@ fn invalid(cfg: &Config, reason: String) -> ConfigError {
 /// Refuses an output signal that cannot carry the largest value the model
 /// can give it: the encoder saturates, so a clamp force beyond the DBC's
 /// range would go out as the range's top, marked Valid, and be wrong
-/// without a word. The bounds are the model's: the play operator keeps the
-/// stroke at or below the supply branch's x_rel(pg − H) (docs/model.md
-/// §5.3), and the chamber never falls below the lowest input accepted
-/// (`valid_min_kpa`, or atmosphere if that is above it), so the stroke and
-/// the clamp force are largest there.
+/// without a word. The bounds are the model's: the play operator pushes
+/// the stroke out only along the release branch x_rel(pg) (docs/model.md
+/// §5.3; the supply branch only pulls it back), a channel starts on that
+/// branch at its first input, and the chamber never falls below the
+/// lowest input accepted (`valid_min_kpa`, or atmosphere if that is above
+/// it; 1 kPa more for the integrator's overshoot), so the stroke and the
+/// clamp force are largest there.
 fn check_ranges(
     cfg: &Config,
     at: &str,
@@ -298,12 +300,12 @@ fn check_ranges(
     command: Option<&(OutputMessage, CommandSignals)>,
 ) -> Result<(), ConfigError> {
     let d = model.derived();
-    let lowest_pa = valid_min_kpa.min(0.0) * 1e3 - d.hysteresis_pa;
+    let lowest_pa = (valid_min_kpa.min(0.0) - 1.0) * 1e3;
     let stroke_m = x_release(d, lowest_pa).0;
     let stroke_mm = stroke_m * 1e3;
     let force_n = clamp_force_n(d, stroke_m);
-    const STROKE_FROM: &str = "the stroke at valid_min_kpa, or 0 kPa, less the hysteresis";
-    const FORCE_FROM: &str = "the clamp force at valid_min_kpa, or 0 kPa, less the hysteresis";
+    const STROKE_FROM: &str = "the stroke with the chamber at valid_min_kpa, or 0 kPa if lower";
+    const FORCE_FROM: &str = "the clamp force with the chamber at valid_min_kpa, or 0 kPa if lower";
     let mut checks = vec![
         (&mechanics.0.name, &mechanics.1.stroke, stroke_mm, "mm", STROKE_FROM),
         (&mechanics.0.name, &mechanics.1.clamp_force, force_n, "N", FORCE_FROM),
@@ -318,11 +320,14 @@ fn check_ranges(
         let Some(top) = signal.largest_value() else { continue };
         // Half a raw step of slack: the encoder rounds to the nearest.
         if largest > top + signal.factor().abs() / 2.0 {
+            // As many decimals as the signal's factor has (0.01 mm: 2).
+            let decimals = (-signal.factor().abs().log10().floor()).clamp(0.0, 6.0) as usize;
             return Err(invalid(
                 cfg,
                 format!(
-                    "{at}: {message}.{} carries at most {top} {unit}, but the model reaches {largest:.0} {unit} \
-                     ({from}): widen the signal's range or factor in the DBC, or check the [model] keys",
+                    "{at}: {message}.{} carries at most {top:.decimals$} {unit}, but the model reaches \
+                     {largest:.decimals$} {unit} ({from}): widen the signal's range or factor in the DBC, \
+                     or check the [model] keys and valid_min_kpa",
                     signal.name()
                 ),
             ));

@@ -37,7 +37,7 @@ track() { echo "$1" >>"$HIL_OUT/.pids"; }
 
 # capture_start FILE [FILTER]: candump -L on $HIL_IF (FILTER as candump's
 # `id:mask`, e.g. 80000000:80000000 for extended frames only); sets CAP_PID.
-# CAP_OPTS replaces candump's options (words); the default, "-r 4194304",
+# CAP_OPTS, when set (even empty), replaces candump's options (words); unset, "-r 4194304"
 # gives the witness a 4 MiB receive buffer (the emulated arm64 guest's
 # candump fell behind floods with the default one, and the case failed on
 # the frames the capture, not the daemon, missed). "-d -r 4194304" also
@@ -46,7 +46,7 @@ capture_start() {
   _f=$1
   _spec=$HIL_IF${2:+,$2}
   # shellcheck disable=SC2086 # CAP_OPTS: words
-  candump -L ${CAP_OPTS:--r 4194304} "$_spec" >"$_f" 2>"$_f.err" &
+  candump -L ${CAP_OPTS--r 4194304} "$_spec" >"$_f" 2>"$_f.err" &
   CAP_PID=$!
   track "$CAP_PID"
   sleep "${CAP_SETTLE:-0.3}"

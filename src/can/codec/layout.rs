@@ -196,16 +196,21 @@ impl SignalPlan {
     }
 
     /// The largest physical value an encoded frame can carry: the top of
-    /// the valid raw range, below the all-ones "not available" pattern (for
-    /// a negative factor, the bottom of the raw range). `None` for float
+    /// the valid raw range, below J1939's indicator values when the DBC
+    /// gives no range (for a negative factor, the bottom of the raw range). `None` for float
     /// signals, which are not saturated.
     pub fn largest_value(&self) -> Option<f64> {
         if matches!(self.kind, ValueKind::Float32 | ValueKind::Float64) {
             return None;
         }
         let mut hi = self.raw_hi;
-        if self.kind == ValueKind::Unsigned && hi == i128::from(self.mask) {
-            hi -= 1;
+        if self.kind == ValueKind::Unsigned && !self.has_range {
+            // No DBC range: J1939's indicators are still reserved, the top
+            // byte 0xFB and up for 8 bits or more (0xFAFF is the largest
+            // 16-bit value), all ones (not available) below 8 bits.
+            let n = u32::from(self.length);
+            let top = if n >= 8 { (0xFAi128 << (n - 8)) | ((1i128 << (n - 8)) - 1) } else { hi - 1 };
+            hi = hi.min(top);
         }
         let raw = if self.factor >= 0.0 { hi } else { self.raw_lo };
         Some(raw as f64 * self.factor + self.offset)
@@ -477,6 +482,20 @@ mod tests {
     fn plan(signal: &str) -> SignalPlan {
         let db = Database::from_str(&dbc_with(8, &[signal]), "test.dbc").expect("valid DBC");
         db.messages()[0].signals[0].clone()
+    }
+
+    #[test]
+    fn largest_value_stops_below_the_range_top_and_the_j1939_indicators() {
+        // A DBC range: its top, through factor and offset.
+        let s = plan("A : 0|16@1+ (0.05,-10) [-10|3202.75] \"kPa\"");
+        assert!((s.largest_value().unwrap() - 3202.75).abs() < 1e-9);
+        // No range: 0xFAFF for 16 bits, 0xFA for 8, all ones less one below.
+        assert_eq!(plan("A : 0|16@1+ (1,0) [0|0] \"\"").largest_value(), Some(64255.0));
+        assert_eq!(plan("A : 0|8@1+ (2,0) [0|0] \"\"").largest_value(), Some(500.0));
+        assert_eq!(plan("A : 0|4@1+ (1,0) [0|0] \"\"").largest_value(), Some(14.0));
+        // Signed: the positive end; a negative factor: the raw bottom.
+        assert_eq!(plan("A : 0|8@1- (1,0) [0|0] \"\"").largest_value(), Some(127.0));
+        assert_eq!(plan("A : 0|8@1- (-1,0) [0|0] \"\"").largest_value(), Some(128.0));
     }
 
     #[test]
