@@ -159,9 +159,13 @@ pub struct TxFrame {
     pub pressure: bool,
 }
 
-/// Initial and largest wait before reopening the interface.
+/// Initial and largest wait before reopening the interface. An attempt on
+/// a missing interface costs a failed bind, so 500 ms is cheap, and it
+/// keeps the promise that frames are back within 1 s of the link coming
+/// up: at most 500 ms to notice it, the 250 ms J1939 claim, and room for a
+/// busy CPU (1 s, the earlier cap, overran it in the emulated arm64 guest).
 const BACKOFF_MIN: Duration = Duration::from_millis(50);
-const BACKOFF_MAX: Duration = Duration::from_millis(1000);
+const BACKOFF_MAX: Duration = Duration::from_millis(500);
 const OUT_RING: usize = 1024;
 const RECORD_RING: usize = 8192;
 
@@ -215,7 +219,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
 
     // The receive thread: one step above the loop, so that what arrived
     // during a stall is handed over before the loop catches up.
-    let rx_priority = (config.rt.priority > 0).then(|| (config.rt.priority + 1).min(99));
+    let rx_priority = rx_priority(config.rt.priority);
     let rx_cpu = config.rt.rx_cpu;
     let rx = {
         let (plan, shared, counters) = (plan.clone(), shared.clone(), counters.clone());
@@ -260,6 +264,22 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         .enable_all()
         .build()
         .map_err(|e| software("async runtime", &e))?;
+    // The transmitter (this thread from here on): one step below the loop.
+    // At the normal priority it shares what the realtime threads leave
+    // with every other process, and on a busy one-CPU box it got to run
+    // tens of ms late, so estimates the loop had computed in time went
+    // out stale or were dropped (README "The daemon's threads"). It
+    // sleeps every period, as the loop does. The threads spawned above
+    // keep their own scheduling; none is spawned after this.
+    if let Some(p) = tx_priority(config.rt.priority)
+        && let Err(errno) = rt::thread::set_fifo(p)
+    {
+        tracing::warn!(
+            "transmitter: SCHED_FIFO {p} not permitted ({}); on a busy CPU estimates may go out late or \
+             be dropped as stale",
+            std::io::Error::from_raw_os_error(errno)
+        );
+    }
     let stop_shared = shared.clone();
     let io_result: Result<(), CliError> = runtime.block_on(async {
         let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
@@ -543,10 +563,10 @@ impl LoopBody {
         // say Overrun. So one or two frames say it, never none. The window
         // also lasts until the transmitter has sent an EPBE_Pressure
         // computed after the stall (all of them say Overrun until then): on
-        // a CPU it shares with this loop (a one-CPU box, SCHED_FIFO here
-        // and the transmitter at normal priority) it may get to run only
-        // tens of ms after the loop caught up, and would then drop as stale
-        // every frame of the window. (A transmitter that never sent one, as
+        // a CPU it shares with this loop (a one-CPU box; the transmitter is
+        // one priority below the loop, or at the normal priority when the
+        // loop's is 1 or refused) it may get to run only after the loop
+        // caught up, and would then drop as stale every frame of the window. (A transmitter that never sent one, as
         // in tests that drive this body alone, holds nothing.)
         let sent = counters.tx_pressure_tick.load(Ordering::Relaxed);
         let tx_behind = sent != 0 && sent <= self.stall_tick + 1;
@@ -583,6 +603,20 @@ impl LoopBody {
         });
         ControlFlow::Continue(())
     }
+}
+
+/// The receive thread's SCHED_FIFO priority for the loop's `[rt]
+/// priority`: one step above it (capped at 99); none when the loop runs
+/// under the normal scheduler.
+fn rx_priority(loop_priority: i32) -> Option<i32> {
+    (loop_priority > 0).then(|| (loop_priority + 1).min(99))
+}
+
+/// The transmitter's SCHED_FIFO priority: one step below the loop, so that
+/// the loop is never kept waiting by it; none when the loop runs under the
+/// normal scheduler or at priority 1 (there is no step below).
+fn tx_priority(loop_priority: i32) -> Option<i32> {
+    (loop_priority > 1).then(|| loop_priority - 1)
 }
 
 /// Hands a frame the loop consumed at the tick of wall time `t_us` to the
@@ -1336,6 +1370,16 @@ mod tests {
 
     fn out(tick: u64) -> OutFrame {
         OutFrame { id: 0x0CFF_3080, extended: true, len: 8, data: [0; 8], tick, period_ticks: 10, buses: 1 }
+    }
+
+    #[test]
+    fn the_receiver_sits_one_step_above_the_loop_and_the_transmitter_one_below() {
+        assert_eq!((rx_priority(80), tx_priority(80)), (Some(81), Some(79)));
+        assert_eq!((rx_priority(99), tx_priority(99)), (Some(99), Some(98)));
+        // Priority 1 has no step below: the transmitter stays normal.
+        assert_eq!((rx_priority(1), tx_priority(1)), (Some(2), None));
+        // The normal scheduler for the loop: for all three.
+        assert_eq!((rx_priority(0), tx_priority(0)), (None, None));
     }
 
     #[test]

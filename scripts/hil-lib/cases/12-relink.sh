@@ -12,12 +12,13 @@ wait_foreign "$HIL_OUT/capture-1.log" 10 "$a" || fail "the daemon sent nothing w
 play "$a" || fail "canplayer (before) failed"
 vcan_del || fail "ip link del failed"
 capture_stop "$c" # candump ends with its interface anyway
+# the witness listens on `any` before the link is back (capture_of)
+HIL_IF=any capture_start "$HIL_OUT/capture-2-any.log" || fail "candump (after) did not start"
+c=$CAP_PID
 sleep 1
 daemon_alive || fail "the daemon died when $HIL_IF went away"
 vcan_add || fail "ip link add failed"
-t_up=$EPOCHREALTIME
-CAP_SETTLE=0.05 capture_start "$HIL_OUT/capture-2.log" || fail "candump (after) did not start"
-c=$CAP_PID
+t_up=$VCAN_T_UP
 sleep 1.5 # no input yet: frames must resume anyway
 t_play=$EPOCHREALTIME
 play "$b" || fail "canplayer (after) failed"
@@ -25,6 +26,8 @@ sleep 0.3
 daemon_alive || fail "the daemon died after $HIL_IF came back"
 daemon_stop TERM
 capture_stop "$c"
+capture_of "$HIL_OUT/capture-2-any.log" "$HIL_IF" "$HIL_OUT/capture-2.log"
+rm -f "$HIL_OUT/capture-2-any.log"
 [ "$STOP_RC" = 0 ] || fail "exit status $STOP_RC after SIGTERM"
 meta t_up "$t_up"
 meta t_play "$t_play"

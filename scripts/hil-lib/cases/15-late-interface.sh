@@ -6,14 +6,16 @@ vcan_del || fail "ip link del failed"
 daemon_start
 sleep 1.5
 daemon_alive || fail "the daemon exited while $HIL_IF was missing: $(tail -n1 "$HIL_OUT/daemon.log")"
-vcan_add || fail "ip link add failed"
-t_up=$EPOCHREALTIME
-CAP_SETTLE=0.05 capture_start "$HIL_OUT/capture.log" || fail "candump did not start"
+# the witness listens on `any` before the link exists (capture_of)
+HIL_IF=any capture_start "$HIL_OUT/capture-any.log" || fail "candump did not start"
 c=$CAP_PID
-wait_frames "$HIL_OUT/capture.log" 1 3
+vcan_add || fail "ip link add failed"
+t_up=$VCAN_T_UP
+wait_frames "$HIL_OUT/capture-any.log" 1 3
 sleep 0.5
 daemon_stop TERM
 capture_stop "$c"
+capture_of "$HIL_OUT/capture-any.log" "$HIL_IF" "$HIL_OUT/capture.log"
 [ "$STOP_RC" = 0 ] || fail "exit status $STOP_RC after SIGTERM"
 first=$(awk '/^\(/ {print substr($1, 2, length($1) - 2); exit}' "$HIL_OUT/capture.log")
 [ -n "$first" ] || fail "no frames after $HIL_IF appeared"

@@ -160,12 +160,13 @@ sleep 2
 "$HIL_IP" link del "$V1" || fail "c: ip link del $V1 failed"
 t_del=$EPOCHREALTIME
 capture_stop "$p1" # candump ends with its interface anyway
+# the witness of the new vcan1 listens on `any` before it exists (capture_of)
+cap any "$c2.any" || fail "c: candump any did not start"
+p2=$CAP_PID
 sleep 1
 daemon_alive || fail "c: the daemon died when $V1 went away"
-"$HIL_IP" link add dev "$V1" type vcan && "$HIL_IP" link set up "$V1" || fail "c: re-creating $V1 failed"
-t_up=$EPOCHREALTIME
-CAP_SETTLE=0.05 cap "$V1" "$c2" || fail "c: candump $V1 (after) did not start"
-p2=$CAP_PID
+vcan_up "$V1" || fail "c: re-creating $V1 failed"
+t_up=$VCAN_T_UP
 # input for 2.5 s more, however slow the VM was so far (the log is longer)
 sleep 2.5
 if kill -0 "$pp" 2>/dev/null; then
@@ -176,6 +177,8 @@ else
 fi
 sleep 0.3
 stop_all c "$p0" "$p2"
+capture_of "$c2.any" "$V1" "$c2"
+rm -f "$c2.any"
 meta c_t_del "$t_del"
 meta c_t_up "$t_up"
 first=$(foreign "$c2" "$in" | awk '{print substr($1, 2, length($1) - 2); exit}')

@@ -49,15 +49,57 @@ capture_start() {
   candump -L ${CAP_OPTS--r 4194304} "$_spec" >"$_f" 2>"$_f.err" &
   CAP_PID=$!
   track "$CAP_PID"
+  _dif=$HIL_IF
+  [ "$_dif" = any ] && _dif=${CAP_DRAIN_IF:-vcan0}
+  echo "$_dif $_f" >"$HIL_OUT/.cap.$CAP_PID"
   sleep "${CAP_SETTLE:-0.3}"
   kill -0 "$CAP_PID" 2>/dev/null || { say "candump $_spec failed: $(cat "$_f.err")"; return 1; }
   [ -s "$_f.err" ] || rm -f "$_f.err"
 }
-capture_stop() { # capture_stop PID: candump flushes and exits on SIGTERM
+# capture_stop PID: drains the capture, then stops candump (it flushes and
+# exits on SIGTERM, but does not read what its socket still holds).  The
+# drain: a marker frame (CAP_MARK, an extended ID no daemon reads or sends)
+# is sent on the capture's interface and candump is stopped once the
+# marker is in its file, so every frame on the bus before it is too; the
+# marker line is then taken out.  A starved witness (candump runs at the
+# normal priority, below the daemon's three realtime threads; in the
+# emulated arm64 guest on a busy host it fell almost a second behind) so
+# loses nothing at its end.  Waits up to CAP_DRAIN_S (10 s), then stops it
+# anyway; an interface that is gone has nothing left to drain.  A capture
+# on `any` (HIL_IF=any capture_start) is drained through CAP_DRAIN_IF
+# (vcan0): its socket takes every interface's frames in one queue.
+CAP_MARK=1FFFFFFE#E5E5E5E5E5E5E5E5
+capture_stop() {
+  if [ -f "$HIL_OUT/.cap.$1" ] && kill -0 "$1" 2>/dev/null; then
+    read -r _cif _cf <"$HIL_OUT/.cap.$1"
+    if cansend "$_cif" "$CAP_MARK" 2>/dev/null; then
+      _n=0
+      while ! grep -q " ${CAP_MARK}\$" "$_cf" 2>/dev/null; do
+        _n=$((_n + 1))
+        [ "$_n" -gt $((${CAP_DRAIN_S:-10} * 20)) ] && { say "capture on $_cif: marker not seen in ${CAP_DRAIN_S:-10} s"; break; }
+        kill -0 "$1" 2>/dev/null || break
+        sleep 0.05
+      done
+    fi
+  fi
   kill "$1" 2>/dev/null
   wait "$1" 2>/dev/null
+  if [ -f "$HIL_OUT/.cap.$1" ]; then
+    read -r _cif _cf <"$HIL_OUT/.cap.$1"
+    rm -f "$HIL_OUT/.cap.$1"
+    grep -v " ${CAP_MARK}\$" "$_cf" >"$_cf.tmp" 2>/dev/null
+    mv "$_cf.tmp" "$_cf"
+  fi
   return 0
 }
+
+# capture_of ANY IF OUT: the lines of interface IF in the capture ANY (one
+# made on `any`) written to OUT.  A witness for an interface that does not
+# exist yet, or is re-created, is started on `any` before the interface
+# comes: a candump started once the link is up began, in a starved guest,
+# to listen only about a second later and missed the daemon's first
+# frames there.
+capture_of() { awk -v i="$2" '/^\(/ && $2 == i' "$1" >"$3"; }
 
 # play LOG [canplayer options]: replay a candump -L log on $HIL_IF,
 # whatever interface name the log carries, with its own timing.
@@ -143,7 +185,14 @@ daemon_stop() {
 # The interface.
 # iproute2's ip by its full path ($HIL_IP): busybox sh prefers its applets
 vcan_del() { "$HIL_IP" link del "$HIL_IF"; }
-vcan_add() { "$HIL_IP" link add dev "$HIL_IF" type vcan && "$HIL_IP" link set up "$HIL_IF"; }
+# vcan_add: creates $HIL_IF and sets it up; VCAN_T_UP is the time just
+# before `ip link set up` (sec.usec), the time a resume is measured from:
+# no frame can be on the link before it, whereas a stamp taken after `ip`
+# returns came, in a starved guest, after the daemon's first frames.
+vcan_add() { vcan_up "$HIL_IF"; }
+vcan_up() { # vcan_up IF: vcan_add for interface IF
+  "$HIL_IP" link add dev "$1" type vcan && VCAN_T_UP=$EPOCHREALTIME && "$HIL_IP" link set up "$1"
+}
 tx_packets() { cat "/sys/class/net/$HIL_IF/statistics/tx_packets"; }
 # dropcount CAPTURE: the frames candump -d says its socket dropped (0 if none)
 dropcount() { awk '/^DROPCOUNT/ {n = $NF + 0} END {print n + 0}' "$1"; }
