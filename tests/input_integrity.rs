@@ -131,6 +131,54 @@ fn a_step_back_or_a_jump_rejects_and_resynchronises_on_the_new_sequence() {
     assert_eq!((e.rejected(0), e.lost_inputs(0)), (3, 2));
 }
 
+/// Frames the daemon itself lost before the engine saw them (`run`'s
+/// handover overflowed; a capture's or a record's DROPCOUNT in `replay`)
+/// widen the next counter check by that many, once, for every channel: the
+/// good frame after such a gap is used, the gap is not counted as lost on
+/// the bus, and a jump beyond the widened step is still rejected.
+#[test]
+fn frames_the_daemon_lost_itself_widen_the_next_counter_check_once() {
+    let mut e = bundled();
+    assert_eq!(send(&mut e, 200.0, 5), Ok(Offered::Used));
+    // Without the note, a step of 6 (beyond max_counter_step 3) is rejected.
+    let mut control = bundled();
+    assert_eq!(send(&mut control, 200.0, 5), Ok(Offered::Used));
+    assert_eq!(send(&mut control, 210.0, 11), Err(Reject::Counter { step: 6 }));
+    // Five frames lost in the handover: 5 -> 11 is the frame after them.
+    e.note_inputs_dropped(5);
+    assert_eq!(send(&mut e, 210.0, 11), Ok(Offered::Used));
+    assert_eq!(e.view(0).p_epb_kpa, 210.0);
+    assert_eq!(e.view(0).status, Status::Valid);
+    assert_eq!((e.rejected(0), e.lost_inputs(0)), (0, 0), "the five are the daemon's, not the bus's");
+    // Once: the next jump of 6 is the bus's, and rejected.
+    assert_eq!(send(&mut e, 220.0, 1), Err(Reject::Counter { step: 6 }));
+    // Two lost, a step of 6 = 3 + 2 + 1: one beyond the widened limit.
+    let mut e = bundled();
+    assert_eq!(send(&mut e, 200.0, 5), Ok(Offered::Used));
+    e.note_inputs_dropped(2);
+    assert_eq!(send(&mut e, 210.0, 11), Err(Reject::Counter { step: 6 }));
+    // Two lost, a step of 4: used, and one frame counted lost on the bus.
+    let mut e = bundled();
+    assert_eq!(send(&mut e, 200.0, 5), Ok(Offered::Used));
+    e.note_inputs_dropped(2);
+    assert_eq!(send(&mut e, 210.0, 9), Ok(Offered::Used));
+    assert_eq!((e.rejected(0), e.lost_inputs(0)), (0, 1));
+    // A loss of a whole turn of the 4-bit counter or more: any step, a
+    // repeat too, since the counter may have come round to the same value.
+    let mut e = bundled();
+    assert_eq!(send(&mut e, 200.0, 5), Ok(Offered::Used));
+    e.note_inputs_dropped(16);
+    assert_eq!(send(&mut e, 210.0, 5), Ok(Offered::Used));
+    // A frame that fails its checksum does not use the widening up.
+    let mut e = bundled();
+    assert_eq!(send(&mut e, 200.0, 5), Ok(Offered::Used));
+    e.note_inputs_dropped(5);
+    let mut bad = frame(&e, 900.0, 11);
+    bad[7] ^= 0x01;
+    assert_eq!(offer(&mut e, &bad), Err(Reject::Checksum));
+    assert_eq!(send(&mut e, 210.0, 11), Ok(Offered::Used));
+}
+
 /// A DBC whose input has a 6-bit counter in bits 8..14 and its checksum in
 /// byte 0, and a config using it (outputs from the bundled DBC).
 fn custom_input(dir: &Path, extra: &str) -> PathBuf {

@@ -189,6 +189,130 @@ fn a_flood_of_bad_frames_never_pushes_out_the_good_ones() {
     assert_eq!(body.engine().lost_inputs(0), 0, "the counter saw every good frame");
 }
 
+/// A stall of the loop long enough that the handover (the newest eight
+/// frames per channel) overflows: the frames it lost are counted
+/// (EPBE_DroppedInputs), the good frame after the gap is used although its
+/// counter jumped past max_counter_step (the daemon knows why it jumped),
+/// and the record says so with candump's own DROPCOUNT line, so that its
+/// replay also takes that frame: run and replay agree, with nothing
+/// rejected. (Before, both rejected it: InputInvalid for a good frame.)
+#[test]
+fn frames_lost_in_the_handover_are_recorded_and_the_next_good_one_is_used() {
+    use std::sync::atomic::Ordering;
+
+    let cfg = Config::load_with_env(None, std::iter::empty()).expect("bundled config");
+    let plan = Plan::compile(&cfg).expect("plan");
+    let period_ns = u64::from(plan.period_us) * 1000;
+    let base_ns = 2_000_000_000u64;
+    let offset_ns = 1_765_000_000_000_000_000i128 - i128::from(base_ns);
+    let (mut body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, base_ns, offset_ns);
+    let (id, extended) = (plan.channels[0].route.id, plan.channels[0].route.extended);
+    let mut run_frames: BTreeMap<(u64, u32), Vec<u8>> = BTreeMap::new();
+    let mut records = Vec::new();
+    let mut counter = 0u64;
+    // Input every 10 ms (counter mod 16); from tick 1000 the loop stalls
+    // for 130 ms while the receiver goes on publishing: 14 frames (ticks
+    // 1000 to 1130), of which the handover keeps the newest 8. Then the
+    // loop steps the missed ticks.
+    let mut published_until = 0u64;
+    let mut k = 0u64;
+    while k < 3000 {
+        let stall = k == 1000;
+        let upto = if stall { k + 130 } else { k };
+        while published_until <= upto {
+            if published_until.is_multiple_of(10) {
+                let mut frame = [0u8; 64];
+                let p = 300.0 + (published_until / 10) as f64;
+                let n = plan.channels[0].input_frame(p, counter % 16, &mut frame);
+                ports.inputs.publish(
+                    0,
+                    base_ns + published_until * period_ns - 300_000,
+                    id,
+                    extended,
+                    &frame[..n],
+                );
+                counter += 1;
+            }
+            published_until += 1;
+        }
+        let ticks = if stall { k..=k + 130 } else { k..=k };
+        let n_ticks = ticks.clone().count() as u64;
+        for index in ticks {
+            let late = if stall { (k + 130 - index) * period_ns } else { 0 };
+            let _ = body.tick(LoopTick { index, catch_up: stall, wake_latency_ns: late, missed_total: 0 });
+        }
+        while let Ok(f) = ports.out.pop() {
+            run_frames.insert((f.frame.tick, f.frame.id), f.frame.payload().to_vec());
+        }
+        while let Ok(r) = ports.records.pop() {
+            records.push(r);
+        }
+        k += n_ticks;
+    }
+    let lost = ports.counters.dropped_inputs_total.load(Ordering::Relaxed);
+    assert_eq!(lost, 14 - 8, "the handover kept the newest eight of the stall's frames");
+    assert_eq!(body.engine().rejected(0), 0, "the good frame after the gap was used");
+    assert_eq!(body.engine().lost_inputs(0), 0, "the gap is the daemon's, not the bus's");
+    let notices: Vec<_> = records.iter().filter(|r| r.dropped > 0).collect();
+    assert_eq!(notices.len(), 1);
+    assert_eq!(notices[0].dropped, lost);
+
+    // The record as `run --record` writes it, then replayed.
+    let mut log = Vec::new();
+    let mut total = 0;
+    for r in &records {
+        r.write(&mut log, "can0", &mut total).expect("write");
+    }
+    let text = String::from_utf8(log.clone()).expect("text");
+    assert!(
+        text.contains("\nDROPCOUNT: dropped 6 CAN frames on 'can0' socket (total drops 6)\n"),
+        "candump -d's notice in the record"
+    );
+    let mut reader = LogReader::new("record.log", &log[..]);
+    let mut replayed: BTreeMap<(u64, u32), Vec<u8>> = BTreeMap::new();
+    let first_tick = records.iter().find(|r| r.dropped == 0).map(|r| r.t_us).expect("frames");
+    let tick_us = u64::from(plan.period_us);
+    let run_first_tick = run_frames.keys().map(|(k, _)| *k).min().expect("frames");
+    let summary = replay_log(
+        plan.clone(),
+        &Interfaces::same("can0"),
+        &mut reader,
+        &mut |t_us, _, f| {
+            replayed.insert(((t_us - first_tick) / tick_us, f.id), f.payload().to_vec());
+            Ok(())
+        },
+        &mut (),
+        &mut |_| {},
+    )
+    .expect("replay of the record");
+    assert_eq!(summary.rejected, 0, "the replay, told of the loss, takes the frame too");
+    assert_eq!(summary.lines.dropped_frames, lost);
+    // The run's first input is at its tick 0 (stamped 0.3 ms before it),
+    // which is the replay's tick 0.
+    assert_eq!(run_first_tick, 0);
+    // The estimates (EPBE_Pressure): equal but for the counter, the CRC and
+    // the status of the frames after the stall, which say Overrun in the
+    // run (the replay had no stall; the health frames differ for the same
+    // reason). Never InputInvalid.
+    let pressure = 0x0CFF_3080;
+    let (mut compared, mut overrun) = (0, 0);
+    for ((k, fid), theirs) in replayed.iter().filter(|((_, id), _)| *id == pressure) {
+        // The stall's frames were dropped as stale in the run.
+        let Some(ours) = run_frames.get(&(*k, *fid)) else { continue };
+        let (mut ours, mut theirs) = (estimate_bytes(ours), estimate_bytes(theirs));
+        assert_ne!(ours[4] >> 4, 3, "tick {k}: InputInvalid in the run");
+        assert_ne!(theirs[4] >> 4, 3, "tick {k}: InputInvalid in the replay");
+        if ours[4] >> 4 == 4 {
+            overrun += 1;
+            ours[4] &= 0x0F;
+            theirs[4] &= 0x0F;
+        }
+        assert_eq!(ours, theirs, "tick {k}, 0x{fid:08X}");
+        compared += 1;
+    }
+    assert!(compared > 250 && overrun >= 1, "{compared} frames compared, {overrun} Overrun");
+}
+
 /// Two channels reading the same input frames and the same clamp force
 /// requests on one bus (the left and right chamber behind one EPB port):
 /// the record holds each frame once, as it was on the bus, and its replay

@@ -231,6 +231,9 @@ pub struct LogReader<R> {
     /// The line being read is longer than [`MAX_LINE`]: its rest is dropped.
     overlong: bool,
     st: State,
+    /// The frames of `DROPCOUNT` lines already handed out by
+    /// [`LogReader::take_dropped`].
+    dropped_taken: u64,
 }
 
 impl<R: BufRead> LogReader<R> {
@@ -249,6 +252,7 @@ impl<R: BufRead> LogReader<R> {
                 interfaces: Vec::new(),
                 last_iface: 0,
             },
+            dropped_taken: 0,
         }
     }
 
@@ -261,6 +265,15 @@ impl<R: BufRead> LogReader<R> {
     /// The log's name in messages.
     pub fn name(&self) -> &str {
         &self.st.name
+    }
+
+    /// The frames that `DROPCOUNT` lines read since the last call say were
+    /// lost: called after [`LogReader::next_frame`], those lost before the
+    /// frame it returned.
+    pub fn take_dropped(&mut self) -> u64 {
+        let n = self.st.counts.dropped_frames - self.dropped_taken;
+        self.dropped_taken = self.st.counts.dropped_frames;
+        n
     }
 
     /// The number of the line read last.

@@ -141,6 +141,10 @@ struct ChannelState {
     /// and whether the channel is re-synchronising to it.
     counter_ref: Option<u64>,
     resyncing: bool,
+    /// Input frames lost before the engine saw them since the last counter
+    /// check ([`Engine::note_inputs_dropped`]): the next check allows that
+    /// much more of a step.
+    counter_slack: u64,
     /// Input frames the counter says were lost on the way.
     lost_inputs: u64,
     pressure_counter: u64,
@@ -162,6 +166,8 @@ struct ChannelState {
     /// The request counter of the last request frame that passed its
     /// counter check.
     request_counter_ref: Option<u64>,
+    /// As `counter_slack`, for the request counter.
+    request_counter_slack: u64,
     command_counter: u64,
     /// EPBE_Command is due and not yet computed.
     command_wanted: bool,
@@ -190,6 +196,7 @@ impl ChannelState {
             rejected: 0,
             counter_ref: None,
             resyncing: false,
+            counter_slack: 0,
             lost_inputs: 0,
             pressure_counter: 0,
             mechanics_counter: 0,
@@ -201,6 +208,7 @@ impl ChannelState {
             last_prediction: None,
             request: None,
             request_counter_ref: None,
+            request_counter_slack: 0,
             command_counter: 0,
             command_wanted: false,
             command_now: None,
@@ -302,12 +310,13 @@ impl Engine {
             Err(Reject::Checksum)
         } else if let Some((sig, max_step)) = &r.counter
             && let value = sig.extract_raw(data)
+            && let slack = std::mem::take(&mut c.request_counter_slack)
             && let Some(reference) = c.request_counter_ref.replace(value)
-            && !(1..=*max_step)
-                .contains(&((value + (1u64 << sig.length()) - reference) % (1u64 << sig.length())))
+            && let modulus = 1u64 << sig.length()
+            && let step = (value + modulus - reference) % modulus
+            && !counter_passes(step, *max_step, slack, modulus)
         {
-            let modulus = 1u64 << sig.length();
-            Err(Reject::Counter { step: (value + modulus - reference) % modulus })
+            Err(Reject::Counter { step })
         } else {
             match r.force.decode_checked(data) {
                 Ok(v) if v.is_finite() && v >= 0.0 => Ok(Some(v)),
@@ -499,6 +508,23 @@ impl Engine {
             c.rejected = c.rejected.saturating_add(n);
             c.newest_invalid = true;
             c.newest_tick = Some(tick);
+        }
+    }
+
+    /// `n` frames received were lost before the engine saw them: in `run`
+    /// the loop's handover of some channel's input or requests overflowed,
+    /// in `replay` the log says so (candump's `DROPCOUNT`, which is also
+    /// how `run --record` writes such a loss). Which channel they were of
+    /// is not known to `replay` (candump counts per socket), so in both
+    /// every channel's next input and request frame may step its counter
+    /// by up to `n` more than `max_counter_step`, and its input's `n` are
+    /// not counted as lost on the bus: a good frame after a gap the daemon
+    /// (or the capture) made is not rejected. The checksum is checked as
+    /// ever.
+    pub fn note_inputs_dropped(&mut self, n: u64) {
+        for c in &mut self.channels {
+            c.counter_slack = c.counter_slack.saturating_add(n);
+            c.request_counter_slack = c.request_counter_slack.saturating_add(n);
         }
     }
 
@@ -707,19 +733,29 @@ fn check_integrity(plan: &ChannelPlan, c: &mut ChannelState, data: &[u8]) -> Res
     if let Some((sig, max_step)) = &plan.integrity.counter {
         let value = sig.extract_raw(data);
         let modulus = 1u64 << sig.length();
+        let slack = std::mem::take(&mut c.counter_slack);
         let Some(reference) = c.counter_ref.replace(value) else {
             return Ok(()); // the first frame: nothing to compare with
         };
         let step = (value + modulus - reference) % modulus;
-        let ok = if c.resyncing { step == 1 } else { (1..=*max_step).contains(&step) };
-        if !ok {
+        if !counter_passes(step, if c.resyncing { 1 } else { *max_step }, slack, modulus) {
             c.resyncing = true;
             return Err(Reject::Counter { step });
         }
         c.resyncing = false;
-        c.lost_inputs = c.lost_inputs.saturating_add(step - 1);
+        // The frames lost before the engine saw them are not the bus's.
+        c.lost_inputs = c.lost_inputs.saturating_add(step.saturating_sub(1).saturating_sub(slack));
     }
     Ok(())
+}
+
+/// Whether a counter step (modulo `modulus`) passes: 1..=`limit`, widened
+/// by `slack` frames known to be lost before the engine saw them; a loss
+/// that large that every step is possible (a repeat too: whole turns of the
+/// counter) lets any step pass.
+fn counter_passes(step: u64, limit: u64, slack: u64, modulus: u64) -> bool {
+    let limit = limit.saturating_add(slack);
+    (slack > 0 && limit >= modulus - 1) || (1..=limit).contains(&step)
 }
 
 fn frame(msg: &OutputMessage) -> OutFrame {

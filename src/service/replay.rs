@@ -333,8 +333,13 @@ pub fn replay_log<R: BufRead>(
     // last slot for names past its table).
     let mut elsewhere: Vec<u64> = Vec::new();
     let mut hint_bus: Option<usize> = None;
+    // Frames a DROPCOUNT line said the capture (or `run`'s handover, in a
+    // record) lost, not yet told to the engine: told before the next input
+    // or request frame is offered, as `run` does.
+    let mut dropped: u64 = 0;
     while let Some(frame) = reader.next_frame()? {
         summary.frames_in += 1;
+        dropped += reader.take_dropped();
         if reader.interfaces().len() != known {
             known = reader.interfaces().len();
             bus_of = reader
@@ -416,6 +421,9 @@ pub fn replay_log<R: BufRead>(
             step(&mut engine, start, period_us, devices, out, observer, &mut summary, &mut write_error);
         }
         observer.frame(&frame, engine.tick());
+        if dropped > 0 {
+            engine.note_inputs_dropped(std::mem::take(&mut dropped));
+        }
         // A brake controller's clamp force request (docs/model.md §12), by
         // the same rule as run's receive thread.
         for ch in 0..engine.plan().channels.len() {

@@ -106,6 +106,28 @@ pub struct Recorded {
     pub extended: bool,
     pub len: u8,
     pub data: [u8; 8],
+    /// Not 0: not a frame but this many input frames of `bus` lost in the
+    /// handover to the loop, written as candump's `DROPCOUNT` line (which
+    /// `replay` reads as [`Engine::note_inputs_dropped`]).
+    pub dropped: u64,
+}
+
+impl Recorded {
+    /// Writes the record's line: a candump `-L` frame on `bus`, or for a
+    /// handover loss candump -d's own `DROPCOUNT` line (which canplayer
+    /// skips), `dropped_total` counting the losses written so far.
+    pub fn write(&self, w: &mut impl Write, bus: &str, dropped_total: &mut u64) -> std::io::Result<()> {
+        if self.dropped > 0 {
+            *dropped_total += self.dropped;
+            let s = if self.dropped > 1 { "s" } else { "" };
+            return writeln!(
+                w,
+                "DROPCOUNT: dropped {} CAN frame{s} on '{bus}' socket (total drops {dropped_total})",
+                self.dropped
+            );
+        }
+        write_frame(w, self.t_us, bus, self.id, self.extended, &self.data[..usize::from(self.len)])
+    }
 }
 
 /// Counters the tasks and the loop share, for logs at a bounded rate.
@@ -160,12 +182,14 @@ pub struct TxFrame {
 }
 
 /// Initial and largest wait before reopening the interface. An attempt on
-/// a missing interface costs a failed bind, so 500 ms is cheap, and it
-/// keeps the promise that frames are back within 1 s of the link coming
-/// up: at most 500 ms to notice it, the 250 ms J1939 claim, and room for a
-/// busy CPU (1 s, the earlier cap, overran it in the emulated arm64 guest).
+/// a missing interface costs a failed bind (microseconds), so four a
+/// second are cheap, and they keep the promise that frames are back
+/// within 1 s of the link coming up: at most 250 ms to notice it, the
+/// 250 ms J1939 claim, and room for a busy CPU (1 s, the earlier cap,
+/// overran the promise in the emulated arm64 guest; 500 ms came within
+/// 33 ms of it there).
 const BACKOFF_MIN: Duration = Duration::from_millis(50);
-const BACKOFF_MAX: Duration = Duration::from_millis(500);
+const BACKOFF_MAX: Duration = Duration::from_millis(250);
 const OUT_RING: usize = 1024;
 const RECORD_RING: usize = 8192;
 
@@ -491,6 +515,16 @@ impl LoopBody {
                 counters.inputs_dropped.fetch_add(lost, Ordering::Relaxed);
                 counters.dropped_inputs_total.fetch_add(lost, Ordering::Relaxed);
                 *applied = first.seq - 1;
+                // The good frame after the gap is not rejected for its
+                // counter's step, here and in a replay of the record.
+                self.engine.note_inputs_dropped(lost);
+                if let Some(rec_tx) = &mut self.rec_tx {
+                    let r =
+                        Recorded { t_us, bus, id: 0, extended: false, len: 0, data: [0; 8], dropped: lost };
+                    if rec_tx.push(r).is_err() {
+                        counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
+                    }
+                }
             }
             // Each frame at the first tick at or after its stamp, in order:
             // the newest one at this tick holds.
@@ -630,7 +664,15 @@ fn record(
 ) {
     if let Some(rec_tx) = rec_tx
         && rec_tx
-            .push(Recorded { t_us, bus, id: s.id, extended: s.extended, len: s.len, data: s.data })
+            .push(Recorded {
+                t_us,
+                bus,
+                id: s.id,
+                extended: s.extended,
+                len: s.len,
+                data: s.data,
+                dropped: 0,
+            })
             .is_err()
     {
         counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
@@ -923,8 +965,15 @@ impl TxContext<'_> {
         let mut data = [0u8; 8];
         let n = payload.len().min(8);
         data[..n].copy_from_slice(&payload[..n]);
-        let r =
-            Recorded { t_us: (wall.max(0) / 1000) as u64, bus: bus as u8, id, extended, len: n as u8, data };
+        let r = Recorded {
+            t_us: (wall.max(0) / 1000) as u64,
+            bus: bus as u8,
+            id,
+            extended,
+            len: n as u8,
+            data,
+            dropped: 0,
+        };
         if sent.push(r).is_err() {
             self.counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
         }
@@ -1287,6 +1336,8 @@ struct RecordOrder {
     /// fallback's "now" is the monotonic clock on that scale, so a wall
     /// clock stepped meanwhile changes nothing.
     realtime_offset_ns: i128,
+    /// Input frames lost in the handover so far (DROPCOUNT's total).
+    dropped_total: u64,
 }
 
 impl RecordOrder {
@@ -1314,7 +1365,7 @@ impl RecordOrder {
         batch.sort_by_key(|r| r.t_us);
         for r in &batch {
             let bus = buses.get(usize::from(r.bus)).map_or("?", String::as_str);
-            write_frame(w, r.t_us, bus, r.id, r.extended, &r.data[..usize::from(r.len)])?;
+            r.write(w, bus, &mut self.dropped_total)?;
         }
         w.flush()
     }

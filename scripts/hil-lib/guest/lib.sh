@@ -179,7 +179,7 @@ daemon_stop() {
   STOP_RC=$?
   _t1=$EPOCHREALTIME
   STOP_MS=$(ms_between "$_t0" "$_t1")
-  echo "+ stopped by SIG${1:-TERM}: status $STOP_RC after $STOP_MS ms" >>"$HIL_OUT/daemon.log"
+  echo "+ stopped by SIG${1:-TERM}: status $STOP_RC after $STOP_MS ms (kill at $_t0, wait ended at $_t1, epoch s)" >>"$HIL_OUT/daemon.log"
 }
 
 # The interface.
