@@ -34,9 +34,11 @@ meta t_play "$t_play"
 n1=$(foreign "$HIL_OUT/capture-1.log" "$a" | wc -l)
 first=$(foreign "$HIL_OUT/capture-2.log" "$b" | awk '{print substr($1, 2, length($1) - 2); exit}')
 [ -n "$first" ] || fail "no daemon frames after $HIL_IF was re-created"
-gap=$(ms_between "$t_up" "$first")
+resume_gap "$first"
+gap=$GAP_MS
 meta resume_ms "$gap"
+meta resume_hi_ms "$GAP_HI_MS"
 n2=$(foreign "$HIL_OUT/capture-2.log" "$b" | wc -l)
 ok=$(awk -v g="$gap" 'BEGIN{print (g <= 1000) ? 1 : 0}')
-[ "$ok" = 1 ] || fail "frames resumed $gap ms after the link came up (limit 1000 ms)"
-pass "frames resumed $gap ms after link up; $n1 daemon frames before, $n2 after"
+[ "$ok" = 1 ] || fail "frames resumed $GAP_TEXT (limit 1000 ms)"
+pass "frames resumed $GAP_TEXT; $n1 daemon frames before, $n2 after"

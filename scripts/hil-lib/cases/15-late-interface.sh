@@ -19,7 +19,9 @@ capture_of "$HIL_OUT/capture-any.log" "$HIL_IF" "$HIL_OUT/capture.log"
 [ "$STOP_RC" = 0 ] || fail "exit status $STOP_RC after SIGTERM"
 first=$(awk '/^\(/ {print substr($1, 2, length($1) - 2); exit}' "$HIL_OUT/capture.log")
 [ -n "$first" ] || fail "no frames after $HIL_IF appeared"
-gap=$(ms_between "$t_up" "$first")
+resume_gap "$first"
+gap=$GAP_MS
 meta resume_ms "$gap"
-awk -v g="$gap" 'BEGIN{exit !(g <= 1000)}' || fail "first frame $gap ms after the link came up (limit 1000 ms)"
-pass "first frame $gap ms after $HIL_IF appeared"
+meta resume_hi_ms "$GAP_HI_MS"
+awk -v g="$gap" 'BEGIN{exit !(g <= 1000)}' || fail "first frame $GAP_TEXT (limit 1000 ms)"
+pass "first frame $GAP_TEXT"

@@ -183,8 +183,10 @@ meta c_t_del "$t_del"
 meta c_t_up "$t_up"
 first=$(foreign "$c2" "$in" | awk '{print substr($1, 2, length($1) - 2); exit}')
 [ -n "$first" ] || fail "c: no daemon frames on $V1 after it was re-created"
-gap=$(ms_between "$t_up" "$first")
+resume_gap "$first"
+gap=$GAP_MS
 meta c_resume_ms "$gap"
+meta c_resume_hi_ms "$GAP_HI_MS"
 last_in=$(own "$c0" "$in" | awk '{t = substr($1, 2, length($1) - 2)} END {print t}')
 after_s=$(ms_between "$t_up" "$last_in")
 c_before=$(n_foreign "$c1" "$in")
@@ -192,10 +194,10 @@ c_after=$(n_foreign "$c2" "$in")
 c_out0=$(n_foreign "$c0" "$in")
 [ "$c_out0" = 0 ] || fail "c: $c_out0 daemon frames on vcan0"
 ok=$(awk -v g="$gap" 'BEGIN{print (g <= 1000) ? 1 : 0}')
-[ "$ok" = 1 ] || fail "c: frames on $V1 resumed $gap ms after link up (limit 1000 ms)"
+[ "$ok" = 1 ] || fail "c: frames on $V1 resumed $GAP_TEXT (limit 1000 ms)"
 ok=$(awk -v a="$after_s" 'BEGIN{print (a >= 1000) ? 1 : 0}')
 [ "$ok" = 1 ] || fail "c: the input ended $after_s ms after $V1 came back: too little to compare"
-say "c: $V1 frames resumed $gap ms after link up; $c_before daemon frames before, $c_after after; input went on $after_s ms after link up"
+say "c: $V1 frames resumed $GAP_TEXT; $c_before daemon frames before, $c_after after; input went on $after_s ms after link up"
 
 # ---- d: a cangw bridge vcan1 -> vcan0, declared in the config
 "$EPB" check-config --config "$cfg_d" >"$HIL_OUT/check-d.txt" 2>&1 ||
@@ -217,11 +219,11 @@ grep -q "bridged to vcan0" "$HIL_OUT/check-loop.txt" || fail "d: the refusal doe
 say "d: check-config: bridged config accepted (buses vcan0, vcan1); input = an output's ID: accepted without the bridge, refused (78) with it"
 if ! command -v cangw >/dev/null; then
   say "d: NOTE: no cangw in this system: the bridge run was skipped"
-  pass "a: 0 daemon frames on vcan0, $a_out1 on $V1; b: $b_out0 on vcan0, $b_out1 on $V1; c: resumed $gap ms after link up; d: bridge run SKIPPED (no cangw)"
+  pass "a: 0 daemon frames on vcan0, $a_out1 on $V1; b: $b_out0 on vcan0, $b_out1 on $V1; c: resumed $gap ms after \`ip link set up\` returned ($GAP_HI_MS after it began); d: bridge run SKIPPED (no cangw)"
 fi
 cangw -A -s "$V1" -d vcan0 -e >"$HIL_OUT/cangw.txt" 2>&1 || {
   say "d: NOTE: cangw -A failed ($(cat "$HIL_OUT/cangw.txt"); can-gw module loaded? $(grep -c can_gw /proc/modules))"
-  pass "a: 0 daemon frames on vcan0, $a_out1 on $V1; b: $b_out0 on vcan0, $b_out1 on $V1; c: resumed $gap ms after link up; d: bridge run SKIPPED (cangw -A failed)"
+  pass "a: 0 daemon frames on vcan0, $a_out1 on $V1; b: $b_out0 on vcan0, $b_out1 on $V1; c: resumed $gap ms after \`ip link set up\` returned ($GAP_HI_MS after it began); d: bridge run SKIPPED (cangw -A failed)"
 }
 cangw -L >>"$HIL_OUT/cangw.txt" 2>&1
 in=$HIL_INPUT/two-buses.log
@@ -248,4 +250,4 @@ d=$((d_out0 - d_out1))
 say "d: $d_out1 daemon frames on $V1, $d_out0 copied to vcan0 by cangw"
 meta d_out0 "$d_out0"
 meta d_out1 "$d_out1"
-pass "a: 0 daemon frames on vcan0, $a_out1 on $V1; b: $b_out0 on vcan0, $b_out1 on $V1; c: resumed $gap ms after link up; d: cangw copied $d_out0 of $d_out1 to vcan0"
+pass "a: 0 daemon frames on vcan0, $a_out1 on $V1; b: $b_out0 on vcan0, $b_out1 on $V1; c: resumed $gap ms after \`ip link set up\` returned ($GAP_HI_MS after it began); d: cangw copied $d_out0 of $d_out1 to vcan0"

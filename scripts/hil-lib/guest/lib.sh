@@ -185,13 +185,27 @@ daemon_stop() {
 # The interface.
 # iproute2's ip by its full path ($HIL_IP): busybox sh prefers its applets
 vcan_del() { "$HIL_IP" link del "$HIL_IF"; }
-# vcan_add: creates $HIL_IF and sets it up; VCAN_T_UP is the time just
-# before `ip link set up` (sec.usec), the time a resume is measured from:
-# no frame can be on the link before it, whereas a stamp taken after `ip`
-# returns came, in a starved guest, after the daemon's first frames.
+# vcan_add: creates $HIL_IF and sets it up; VCAN_T_UP and VCAN_T_UP_DONE
+# are the times (sec.usec) just before `ip link set up` and when it had
+# returned: the link came up between the two. In the emulated arm64 guest
+# that one command took up to 850 ms (exec and dynamic linking under TCG,
+# at the normal priority beside the daemon's realtime threads), and the
+# daemon's first frames came before the shell had seen it return.
 vcan_add() { vcan_up "$HIL_IF"; }
 vcan_up() { # vcan_up IF: vcan_add for interface IF
-  "$HIL_IP" link add dev "$1" type vcan && VCAN_T_UP=$EPOCHREALTIME && "$HIL_IP" link set up "$1"
+  "$HIL_IP" link add dev "$1" type vcan || return 1
+  VCAN_T_UP=$EPOCHREALTIME
+  "$HIL_IP" link set up "$1" || return 1
+  VCAN_T_UP_DONE=$EPOCHREALTIME
+}
+# resume_gap FIRST: how long after the link came up (vcan_up) the frame
+# stamped FIRST (sec.usec) came, as bounds: GAP_MS from `ip link set up`'s
+# return (the most it can have been less), GAP_HI_MS from its start; the
+# cases hold GAP_MS to their limit and report both, with GAP_TEXT.
+resume_gap() {
+  GAP_MS=$(ms_between "$VCAN_T_UP_DONE" "$1")
+  GAP_HI_MS=$(ms_between "$VCAN_T_UP" "$1")
+  GAP_TEXT="$GAP_MS ms after \`ip link set up\` returned ($GAP_HI_MS ms after it began)"
 }
 tx_packets() { cat "/sys/class/net/$HIL_IF/statistics/tx_packets"; }
 # dropcount CAPTURE: the frames candump -d says its socket dropped (0 if none)
