@@ -12,7 +12,7 @@ use epb_estimator::can::codec::crc8_j1850;
 use epb_estimator::can::plan::Plan;
 use epb_estimator::config::Config;
 use epb_estimator::model::inverse::Reach;
-use epb_estimator::service::engine::{Engine, LoopHealth, Status};
+use epb_estimator::service::engine::{Engine, LoopHealth, Reject, Status};
 
 mod common;
 #[path = "common/python.rs"]
@@ -415,4 +415,28 @@ fn a_bad_request_through_runs_receiver_leaves_the_estimate_valid() {
     assert_eq!(body.engine().status_of(0), Status::Valid);
     assert!(body.engine().rejected(0) >= 14, "{} rejected", body.engine().rejected(0));
     assert!(body.engine().last_command(0).is_some_and(|(_, c)| c.is_none()), "no bad request answered");
+}
+
+/// Request frames lost before the engine saw them (`run`'s handover, a
+/// log's DROPCOUNT) widen the next request counter check as they do the
+/// input's (tests/input_integrity.rs): the request after the gap is taken.
+#[test]
+fn a_request_after_frames_the_daemon_lost_is_taken_despite_its_counter_jump() {
+    let frame = |engine: &Engine, counter: u64| {
+        let r = engine.plan().channels[0].request.as_ref().expect("a request input");
+        let mut f = vec![0u8; r.len];
+        r.frame(Some(2000.0), counter, &mut f);
+        f
+    };
+    for (lost, expected) in
+        [(0, Err(Reject::Counter { step: 7 })), (3, Err(Reject::Counter { step: 7 })), (4, Ok(()))]
+    {
+        let (_dir, mut engine) = engine("");
+        let first = frame(&engine, 1);
+        assert_eq!(engine.offer_request(0, &first), Ok(()));
+        engine.note_inputs_dropped(lost);
+        // 1 -> 8: a step of 7, beyond max_counter_step 3 unless 4 or more were lost.
+        let after = frame(&engine, 8);
+        assert_eq!(engine.offer_request(0, &after), expected, "{lost} lost");
+    }
 }

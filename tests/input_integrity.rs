@@ -163,11 +163,16 @@ fn frames_the_daemon_lost_itself_widen_the_next_counter_check_once() {
     e.note_inputs_dropped(2);
     assert_eq!(send(&mut e, 210.0, 9), Ok(Offered::Used));
     assert_eq!((e.rejected(0), e.lost_inputs(0)), (0, 1));
-    // A loss of a whole turn of the 4-bit counter or more: any step, a
-    // repeat too, since the counter may have come round to the same value.
+    // A repeat needs a step of a whole turn (16 for the 4-bit counter):
+    // with 12 lost the widened limit is 3 + 12 = 15, and a repeat is still
+    // rejected; with 13 lost it is 16, and it is used.
     let mut e = bundled();
     assert_eq!(send(&mut e, 200.0, 5), Ok(Offered::Used));
-    e.note_inputs_dropped(16);
+    e.note_inputs_dropped(12);
+    assert_eq!(send(&mut e, 210.0, 5), Err(Reject::Counter { step: 0 }));
+    let mut e = bundled();
+    assert_eq!(send(&mut e, 200.0, 5), Ok(Offered::Used));
+    e.note_inputs_dropped(13);
     assert_eq!(send(&mut e, 210.0, 5), Ok(Offered::Used));
     // A frame that fails its checksum does not use the widening up.
     let mut e = bundled();

@@ -55,7 +55,7 @@ pub mod ticker;
 
 use std::marker::PhantomData;
 use std::ops::ControlFlow;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU64, Ordering};
 
 pub use stats::{LatencySnapshot, LatencyStats, SharedStats};
 pub use thread::{CpuWakeLatencyRequest, RtWarning, Scheduling, ThreadSetup, setup_current_thread};
@@ -93,6 +93,11 @@ pub struct LoopShared {
     pub progress: AtomicU64,
     /// The newest latency statistics, published once per [`STATS_PERIOD_NS`].
     pub stats: SharedStats,
+    /// Set once the loop thread is set up, with the SCHED_FIFO priority it
+    /// got in `fifo_priority` (0: the normal scheduler), which may be below
+    /// `[rt] priority` (the RLIMIT_RTPRIO ceiling).
+    set_up: AtomicBool,
+    fifo_priority: AtomicI32,
 }
 
 impl LoopShared {
@@ -103,6 +108,20 @@ impl LoopShared {
     /// Asks the loop to stop after the wake in progress.
     pub fn request_stop(&self) {
         self.stop.store(true, Ordering::Release);
+    }
+
+    /// The SCHED_FIFO priority the loop thread runs at, once it is set up
+    /// (waited for, polling every ms, up to `wait`): `Some(p)`, or `None`
+    /// under the normal scheduler or when it was not set up in time.
+    pub fn loop_priority(&self, wait: std::time::Duration) -> Option<i32> {
+        let until = std::time::Instant::now() + wait;
+        while !self.set_up.load(Ordering::Acquire) {
+            if std::time::Instant::now() >= until {
+                return None;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        Some(self.fifo_priority.load(Ordering::Relaxed)).filter(|&p| p > 0)
     }
 }
 
@@ -225,5 +244,11 @@ where
 {
     let thread = LoopThread::setup(rt);
     thread.setup_report().log_warnings();
+    let fifo = match thread.setup_report().scheduling {
+        Scheduling::Fifo(p) => p,
+        Scheduling::Normal => 0,
+    };
+    shared.fifo_priority.store(fifo, Ordering::Relaxed);
+    shared.set_up.store(true, Ordering::Release);
     thread.run(shared, body)
 }

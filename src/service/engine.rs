@@ -750,12 +750,12 @@ fn check_integrity(plan: &ChannelPlan, c: &mut ChannelState, data: &[u8]) -> Res
 }
 
 /// Whether a counter step (modulo `modulus`) passes: 1..=`limit`, widened
-/// by `slack` frames known to be lost before the engine saw them; a loss
-/// that large that every step is possible (a repeat too: whole turns of the
-/// counter) lets any step pass.
+/// by `slack` frames known to be lost before the engine saw them. Once the
+/// widened limit reaches a whole turn of the counter, a repeat (step 0, a
+/// step of `modulus`) is possible too, and any step passes.
 fn counter_passes(step: u64, limit: u64, slack: u64, modulus: u64) -> bool {
     let limit = limit.saturating_add(slack);
-    (slack > 0 && limit >= modulus - 1) || (1..=limit).contains(&step)
+    (slack > 0 && limit >= modulus) || (1..=limit).contains(&step)
 }
 
 fn frame(msg: &OutputMessage) -> OutFrame {

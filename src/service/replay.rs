@@ -396,6 +396,11 @@ pub fn replay_log<R: BufRead>(
                 continue;
             }
             t0 = Some(frame.t_us);
+            // (A loss a DROPCOUNT line told of before the first input is
+            // told to the engine before the requests kept from then.)
+            if dropped > 0 {
+                engine.note_inputs_dropped(std::mem::take(&mut dropped));
+            }
             for (t_us, ch, data) in early_requests.drain(..) {
                 let age = (frame.t_us - t_us.min(frame.t_us)) / period_us.max(1);
                 if engine.offer_request_aged(ch, &data, age).is_err() {

@@ -288,14 +288,19 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         .enable_all()
         .build()
         .map_err(|e| software("async runtime", &e))?;
-    // The transmitter (this thread from here on): one step below the loop.
-    // At the normal priority it shares what the realtime threads leave
-    // with every other process, and on a busy one-CPU box it got to run
-    // tens of ms late, so estimates the loop had computed in time went
-    // out stale or were dropped (README "The daemon's threads"). It
-    // sleeps every period, as the loop does. The threads spawned above
-    // keep their own scheduling; none is spawned after this.
-    if let Some(p) = tx_priority(config.rt.priority)
+    // The transmitter (this thread from here on): one step below the loop,
+    // below the priority the loop got (which the RLIMIT_RTPRIO ceiling may
+    // have lowered), so that it never keeps the loop waiting. At the
+    // normal priority it shares what the realtime threads leave with every
+    // other process, and on a busy one-CPU box it got to run tens of ms
+    // late, so estimates the loop had computed in time went out stale or
+    // were dropped (README "The daemon's threads"). It sleeps every
+    // period, as the loop does. The threads spawned above keep their own
+    // scheduling; none is spawned after this.
+    // (A loop refused SCHED_FIFO has said so; the transmitter then stays
+    // under the normal scheduler too.)
+    let loop_priority = shared.loop_priority(Duration::from_secs(2));
+    if let Some(p) = loop_priority.and_then(tx_priority)
         && let Err(errno) = rt::thread::set_fifo(p)
     {
         tracing::warn!(
@@ -646,9 +651,9 @@ fn rx_priority(loop_priority: i32) -> Option<i32> {
     (loop_priority > 0).then(|| (loop_priority + 1).min(99))
 }
 
-/// The transmitter's SCHED_FIFO priority: one step below the loop, so that
-/// the loop is never kept waiting by it; none when the loop runs under the
-/// normal scheduler or at priority 1 (there is no step below).
+/// The transmitter's SCHED_FIFO priority for the loop's (the one it got):
+/// one step below, so that the loop is never kept waiting by it; none
+/// when the loop runs at priority 1 (there is no step below).
 fn tx_priority(loop_priority: i32) -> Option<i32> {
     (loop_priority > 1).then(|| loop_priority - 1)
 }

@@ -10,7 +10,6 @@ daemon_alive || fail "the daemon exited while $HIL_IF was missing: $(tail -n1 "$
 HIL_IF=any capture_start "$HIL_OUT/capture-any.log" || fail "candump did not start"
 c=$CAP_PID
 vcan_add || fail "ip link add failed"
-t_up=$VCAN_T_UP
 wait_frames "$HIL_OUT/capture-any.log" 1 3
 sleep 0.5
 daemon_stop TERM

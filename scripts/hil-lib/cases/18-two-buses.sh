@@ -188,7 +188,7 @@ gap=$GAP_MS
 meta c_resume_ms "$gap"
 meta c_resume_hi_ms "$GAP_HI_MS"
 last_in=$(own "$c0" "$in" | awk '{t = substr($1, 2, length($1) - 2)} END {print t}')
-after_s=$(ms_between "$t_up" "$last_in")
+after_s=$(ms_between "$VCAN_T_UP_DONE" "$last_in")
 c_before=$(n_foreign "$c1" "$in")
 c_after=$(n_foreign "$c2" "$in")
 c_out0=$(n_foreign "$c0" "$in")
@@ -219,11 +219,11 @@ grep -q "bridged to vcan0" "$HIL_OUT/check-loop.txt" || fail "d: the refusal doe
 say "d: check-config: bridged config accepted (buses vcan0, vcan1); input = an output's ID: accepted without the bridge, refused (78) with it"
 if ! command -v cangw >/dev/null; then
   say "d: NOTE: no cangw in this system: the bridge run was skipped"
-  pass "a: 0 daemon frames on vcan0, $a_out1 on $V1; b: $b_out0 on vcan0, $b_out1 on $V1; c: resumed $gap ms after \`ip link set up\` returned ($GAP_HI_MS after it began); d: bridge run SKIPPED (no cangw)"
+  pass "a: 0 daemon frames on vcan0, $a_out1 on $V1; b: $b_out0 on vcan0, $b_out1 on $V1; c: resumed $gap ms after \`ip link set up\` returned ($GAP_HI_MS ms after it began); d: bridge run SKIPPED (no cangw)"
 fi
 cangw -A -s "$V1" -d vcan0 -e >"$HIL_OUT/cangw.txt" 2>&1 || {
   say "d: NOTE: cangw -A failed ($(cat "$HIL_OUT/cangw.txt"); can-gw module loaded? $(grep -c can_gw /proc/modules))"
-  pass "a: 0 daemon frames on vcan0, $a_out1 on $V1; b: $b_out0 on vcan0, $b_out1 on $V1; c: resumed $gap ms after \`ip link set up\` returned ($GAP_HI_MS after it began); d: bridge run SKIPPED (cangw -A failed)"
+  pass "a: 0 daemon frames on vcan0, $a_out1 on $V1; b: $b_out0 on vcan0, $b_out1 on $V1; c: resumed $gap ms after \`ip link set up\` returned ($GAP_HI_MS ms after it began); d: bridge run SKIPPED (cangw -A failed)"
 }
 cangw -L >>"$HIL_OUT/cangw.txt" 2>&1
 in=$HIL_INPUT/two-buses.log
@@ -250,4 +250,4 @@ d=$((d_out0 - d_out1))
 say "d: $d_out1 daemon frames on $V1, $d_out0 copied to vcan0 by cangw"
 meta d_out0 "$d_out0"
 meta d_out1 "$d_out1"
-pass "a: 0 daemon frames on vcan0, $a_out1 on $V1; b: $b_out0 on vcan0, $b_out1 on $V1; c: resumed $gap ms after \`ip link set up\` returned ($GAP_HI_MS after it began); d: cangw copied $d_out0 of $d_out1 to vcan0"
+pass "a: 0 daemon frames on vcan0, $a_out1 on $V1; b: $b_out0 on vcan0, $b_out1 on $V1; c: resumed $gap ms after \`ip link set up\` returned ($GAP_HI_MS ms after it began); d: cangw copied $d_out0 of $d_out1 to vcan0"
