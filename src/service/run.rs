@@ -243,13 +243,12 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
 
     // The receive thread: one step above the loop, so that what arrived
     // during a stall is handed over before the loop catches up.
-    let rx_priority = rx_priority(config.rt.priority);
     let rx_cpu = config.rt.rx_cpu;
     let rx = {
         let (plan, shared, counters) = (plan.clone(), shared.clone(), counters.clone());
         std::thread::Builder::new()
             .name("epb-rx".into())
-            .spawn(move || receive_thread(plan, publisher, rx_priority, rx_cpu, shared, counters))
+            .spawn(move || receive_thread(plan, publisher, rx_cpu, shared, counters))
             .map_err(|e| software("receive thread", &e))?
     };
     // What the transmitter sent, for the record.
@@ -644,11 +643,10 @@ impl LoopBody {
     }
 }
 
-/// The receive thread's SCHED_FIFO priority for the loop's `[rt]
-/// priority`: one step above it (capped at 99); none when the loop runs
-/// under the normal scheduler.
-fn rx_priority(loop_priority: i32) -> Option<i32> {
-    (loop_priority > 0).then(|| (loop_priority + 1).min(99))
+/// The receive thread's SCHED_FIFO priority for the loop's (the one it
+/// got): one step above it, capped at 99.
+fn rx_priority(loop_priority: i32) -> i32 {
+    (loop_priority + 1).min(99)
 }
 
 /// The transmitter's SCHED_FIFO priority for the loop's (the one it got):
@@ -841,7 +839,6 @@ async fn supervise_threads(
 fn receive_thread(
     plan: Plan,
     publisher: InputPublisher,
-    priority: Option<i32>,
     cpu: Option<usize>,
     shared: Arc<LoopShared>,
     counters: Arc<Counters>,
@@ -856,13 +853,25 @@ fn receive_thread(
             std::io::Error::from_raw_os_error(errno)
         );
     }
-    if let Some(p) = priority
+    // One step above the priority the loop got (an RLIMIT_RTPRIO ceiling
+    // may have lowered it); where the ceiling is the loop's own priority,
+    // at that: still above everything but the loop.
+    if let Some(lp) = shared.loop_priority(Duration::from_secs(2))
+        && let p = rx_priority(lp)
         && let Err(errno) = rt::thread::set_fifo(p)
     {
+        let at_loop = p != lp && rt::thread::set_fifo(lp).is_ok();
         tracing::warn!(
-            "receive thread: SCHED_FIFO {p} not permitted ({}); inputs that arrive while the loop \
-             catches up after a stall will be applied late",
-            std::io::Error::from_raw_os_error(errno)
+            "receive thread: SCHED_FIFO {p} not permitted ({}); {}",
+            std::io::Error::from_raw_os_error(errno),
+            if at_loop {
+                format!(
+                    "running at the loop's priority {lp}: inputs that arrive while the loop catches up \
+                     after a stall may be applied late"
+                )
+            } else {
+                "inputs that arrive while the loop catches up after a stall will be applied late".to_string()
+            }
         );
     }
     let Ok(runtime) = tokio::runtime::Builder::new_current_thread().enable_all().build() else {
@@ -1430,12 +1439,10 @@ mod tests {
 
     #[test]
     fn the_receiver_sits_one_step_above_the_loop_and_the_transmitter_one_below() {
-        assert_eq!((rx_priority(80), tx_priority(80)), (Some(81), Some(79)));
-        assert_eq!((rx_priority(99), tx_priority(99)), (Some(99), Some(98)));
+        assert_eq!((rx_priority(80), tx_priority(80)), (81, Some(79)));
+        assert_eq!((rx_priority(99), tx_priority(99)), (99, Some(98)));
         // Priority 1 has no step below: the transmitter stays normal.
-        assert_eq!((rx_priority(1), tx_priority(1)), (Some(2), None));
-        // The normal scheduler for the loop: for all three.
-        assert_eq!((rx_priority(0), tx_priority(0)), (None, None));
+        assert_eq!((rx_priority(1), tx_priority(1)), (2, None));
     }
 
     #[test]
