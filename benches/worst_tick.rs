@@ -1,5 +1,5 @@
 //! The worst tick's work, without this machine's interference
-//! (`cargo bench --bench worst_tick`; issue 12 item 2): `latency`'s
+//! (`cargo bench --bench worst_tick`; docs/performance.md): `latency`'s
 //! synthetic load (config/sixteen-channels.toml: 16 channels, predictions
 //! and clamp force commands on, the input stepping 850 <-> 50 kPa, the
 //! requests 1000 <-> 3000 N) driven tick by tick in a tight loop, without

@@ -1,4 +1,4 @@
-//! Writes the input of the throughput figure (issue 3, README): a 10-minute
+//! Writes the input of the throughput figure (docs/performance.md): a 10-minute
 //! bus log, EPB_Status every 10 ms through a release and apply every 30 s,
 //! among 2000 unrelated frames per second (1.27 M lines, about 50 MB).
 //!

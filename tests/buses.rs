@@ -1,4 +1,4 @@
-//! Several buses through one gateway (issue 13): per-channel
+//! Several buses through one gateway (docs/can.md): per-channel
 //! `input_interface` and `output_interfaces`, the loop guard that refuses
 //! at load any output a bus it reaches would feed back as input (declared
 //! bridges counted), `replay` of a two-bus log (each channel's input from

@@ -1,4 +1,4 @@
-//! Issue 5's "Must show" for the calibration core: logs of two manoeuvres
+//! The calibration core (docs/calibration.md): logs of two manoeuvres
 //! from a truck whose parameters the fit is not given, generated with the
 //! real model and 2 kPa of Gaussian noise on the measured pressure every
 //! 10 ms; the fit from the defaults predicts a third, different manoeuvre

@@ -1,4 +1,4 @@
-//! EPBC_Request in, EPBE_Command out (issue 12 item 3, docs/model.md §12):
+//! EPBC_Request in, EPBE_Command out (docs/model.md §12):
 //! the engine answers a channel's clamp force request with the inverse of
 //! its current state, every 10 ms, with counter and CRC; no fresh request,
 //! a withdrawn one or a lost input is "not available"; a bad request frame

@@ -1,4 +1,4 @@
-//! `simulate --controller graduated` (issue 12 item 4): both controllers
+//! `simulate --controller graduated` (docs/predictions.md): both controllers
 //! close the loop on the model and end within 2 % of the target; the
 //! predictive one, which vents or fills at the full rate and holds when the
 //! look-ahead says the lag would otherwise carry the force past the band,

@@ -1,7 +1,7 @@
 //! The shape of src/, held as a test: no file over 800 lines of code, no
 //! function over 120 lines, no import cycle between files, config.rs not
-//! reaching into can/, and no comment that points at what a clone does
-//! not have (SPEC.md, issue numbers).
+//! reaching into can/, and no tracked file that points at what a clone
+//! does not have (the first contract's file, the tracker's numbers).
 //!
 //! What counts, and how it is read (as text: the crate is not compiled
 //! here, so the rules are kept simple enough to read exactly):
@@ -562,27 +562,59 @@ fn the_configuration_does_not_import_from_can() {
 }
 
 #[test]
-fn src_names_no_file_outside_the_repository_and_no_issue_number() {
+fn no_file_names_a_file_outside_the_repository_or_an_issue_number() {
+    // Every tracked text file, not only src/: scripts, tests, docs and the
+    // unit are read by the next maintainer too. This file names the
+    // patterns, so it is left out.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let listed = std::process::Command::new("git")
+        .args(["ls-files", "-z"])
+        .current_dir(root)
+        .output()
+        .expect("git ls-files: this test reads the tracked files");
+    assert!(listed.status.success(), "git ls-files failed in {}", root.display());
     let mut found = Vec::new();
-    for f in read_files() {
-        let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(&f.rel)).unwrap();
+    let mut read = 0;
+    for rel in String::from_utf8_lossy(&listed.stdout).split('\0').filter(|r| !r.is_empty()) {
+        if rel == "tests/house.rs" {
+            continue;
+        }
+        let Ok(text) = std::fs::read_to_string(root.join(rel)) else { continue };
+        read += 1;
         for (n, line) in text.lines().enumerate() {
-            let lower = line.to_lowercase();
-            let issue = lower.match_indices("issue").any(|(at, _)| {
-                let rest = lower[at + 5..].trim_start_matches(['s', ' ', '#']);
-                rest.starts_with(|c: char| c.is_ascii_digit())
-            });
-            if line.contains("SPEC.md") || line.contains("../shared") || issue {
-                found.push(format!("{}:{}: {}", f.rel, n + 1, line.trim()));
+            if names_outside_or_issue(line) {
+                found.push(format!("{rel}:{}: {}", n + 1, line.trim()));
             }
         }
     }
+    assert!(read > 100, "only {read} tracked text files read");
     assert!(found.is_empty(), "references a clone cannot follow:\n{}", found.join("\n"));
+}
+
+/// True if `line` names SPEC.md, ../shared or an issue by number.
+fn names_outside_or_issue(line: &str) -> bool {
+    let lower = line.to_lowercase();
+    let issue = lower.match_indices("issue").any(|(at, _)| {
+        let word_start = !lower[..at].ends_with(|c: char| c.is_alphanumeric());
+        let rest = lower[at + 5..].trim_start_matches(['s', ' ', '#']);
+        word_start && rest.starts_with(|c: char| c.is_ascii_digit())
+    });
+    line.contains("SPEC.md") || line.contains("../shared") || issue
 }
 
 /// The readers above, on small cases with known answers.
 mod readers {
     use super::*;
+
+    #[test]
+    fn issue_numbers_and_outside_files_are_found() {
+        for yes in ["(issue 12 item 3)", "Issues #4", "see SPEC.md", "../shared/MODEL.md", "issue#7"] {
+            assert!(names_outside_or_issue(yes), "{yes}");
+        }
+        for no in ["an issue number", "the issue is the delay", "tissue 3 mm"] {
+            assert!(!names_outside_or_issue(no), "{no}");
+        }
+    }
 
     #[test]
     fn a_use_tree_expands_to_its_paths() {

@@ -1,4 +1,4 @@
-//! The inverse (src/model/inverse.rs, issue 12 item 3) against the model
+//! The inverse (src/model/inverse.rs) against the model
 //! itself: the command held, `Model::tick` stepped tick by tick for the
 //! whole horizon is the oracle. When the request is in reach, the clamp
 //! force must settle within 2 % or 20 N of it, and `EPBE_TimeToForce` must

@@ -1,4 +1,4 @@
-//! The J1939 address claim's plan (issue 11 item 3), through
+//! The J1939 address claim's plan (docs/can.md), through
 //! `check-config`: one claim per output source address with its own NAME
 //! (`ecu_instance + k`), the NAME's fields checked against their widths,
 //! and no claim when `[j1939] address_claim` is off. The claim's state

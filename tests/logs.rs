@@ -1,4 +1,4 @@
-//! Logs as they come (issue 8, item 3): every kind of candump `-L` line
+//! Logs as they come (docs/logs.md): every kind of candump `-L` line
 //! read, skipped and counted; raw-DLC frames used; malformed lines an error
 //! naming the file and line, or skipped with `--lenient`; `.gz` and `.zst`
 //! logs giving byte for byte the output of the plain log; input taken only

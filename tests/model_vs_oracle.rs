@@ -1,6 +1,6 @@
 //! The 1 ms tick held to a tight-tolerance integration of docs/model.md
 //! (tests/common/oracle.rs) at every row: 0.5 kPa for pipe and chamber,
-//! 0.1 mm for the stroke (issue 2, "Must show").
+//! 0.1 mm for the stroke.
 
 mod common;
 

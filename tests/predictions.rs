@@ -1,4 +1,4 @@
-//! The look-ahead (src/model/predict.rs, issue 12) against the model
+//! The look-ahead (src/model/predict.rs) against the model
 //! itself: from a state, `Model::tick` stepped tick by tick with the input
 //! held for the whole horizon is the oracle. Each prediction must be within
 //! 2 % or 5 ms (the larger) of it for the times, 2 % or 20 N for the

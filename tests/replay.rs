@@ -1,4 +1,4 @@
-//! `replay`, end to end, as issue 3's "Must show" asks: synthetic bus logs
+//! `replay`, end to end: synthetic bus logs
 //! (EPB_Status every 10 ms among 2000 unrelated frames per second) go
 //! through `service::replay::replay_log` with a real plan compiled from a
 //! real configuration and dbc/epb-estimator.dbc; the estimator's candump log

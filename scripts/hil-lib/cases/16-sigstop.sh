@@ -1,5 +1,5 @@
 # shellcheck shell=sh disable=SC3028
-# (g) Freshness after a stall (issue 9): the daemon is paused with SIGSTOP
+# (g) Freshness after a stall: the daemon is paused with SIGSTOP
 # for 0.6 s (shorter than lost_after_ms) while input flows, then resumed.
 # The capture goes to the host side, which checks that no backlog of stale
 # estimates goes out: at most one frame per output message in the first

@@ -1,5 +1,5 @@
 # shellcheck shell=sh disable=SC3028
-# (h) The receive path under a flood of input-like frames (issue 9): with
+# (h) The receive path under a flood of input-like frames: with
 # input_source_address = 0x2D, canplayer floods vcan0 at a defined rate,
 # HIL_T_FLOOD_RATE frames/s (input-flood.log is stamped at it; scripts/hil
 # sets it per guest), half of them the input PGN from source address 0x30

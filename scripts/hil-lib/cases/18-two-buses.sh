@@ -1,5 +1,5 @@
 # shellcheck shell=sh disable=SC3028
-# (issue 13) Two buses: the channel reads vcan0 and sends on vcan1.
+# Two buses: the channel reads vcan0 and sends on vcan1.
 # Configs are the bundled one (or --config's) with `input_interface =
 # "vcan0"` and `output_interfaces` in the channel, written to $HIL_OUT
 # (the host side rewrites their DBC path and replays with them).
@@ -45,7 +45,7 @@ mkconf "$cfg_a" '"vcan1"'
 mkconf "$cfg_b" '"vcan0", "vcan1"'
 mkconf "$cfg_d" '"vcan1"' 'vcan1>vcan0'
 if ! "$EPB" check-config --config "$cfg_a" >"$HIL_OUT/check-a.txt" 2>&1; then
-  # a daemon from before issue 13 knows no such keys: not there yet
+  # a daemon without per-channel interfaces knows no such keys: not there yet
   grep -q 'unknown key `\(input_interface\|output_interfaces\)`' "$HIL_OUT/check-a.txt" &&
     skip "the daemon knows no input_interface/output_interfaces: $(tail -n1 "$HIL_OUT/check-a.txt")"
   fail "check-config refuses the two-bus config: $(tail -n1 "$HIL_OUT/check-a.txt")"

@@ -1,5 +1,5 @@
 # shellcheck shell=sh disable=SC3028
-# (issue 12) A brake controller's clamp force request on vcan0: the channel
+# A brake controller's clamp force request on vcan0: the channel
 # has `request_message = "EPBC_Request"` (the bundled config or --config's,
 # written to $HIL_OUT with absolute DBC paths), the input log carries
 # EPBC_Request every 20 ms from 1.0 s to 4.0 s (2500 N, then withdrawn).
