@@ -396,22 +396,35 @@ impl Take<'_> {
 mod tests {
     use super::*;
 
+    /// The loop body of the bundled configuration, its deadline at 1 s,
+    /// with one input of 500 kPa published at tick 0.
+    struct Rig {
+        body: LoopBody,
+        ports: LoopPorts,
+        period_ns: u64,
+    }
+
+    impl Rig {
+        fn new() -> Rig {
+            let cfg = crate::config::Config::load_with_env(None, std::iter::empty()).expect("config");
+            let plan = Plan::compile(&cfg).expect("plan");
+            let (body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, 1_000_000_000, 0);
+            let mut frame = [0u8; 64];
+            let n = plan.channels[0].input_frame(500.0, 0, &mut frame);
+            let (id, ext) = (plan.channels[0].route.id, plan.channels[0].route.extended);
+            ports.inputs.publish(0, 1_000_000_000, id, ext, &frame[..n]);
+            Rig { body, ports, period_ns: u64::from(plan.period_us) * 1000 }
+        }
+    }
+
+    /// Tick `index`, a catch-up one or not, woken `wake_latency_ns` late.
+    fn tick(index: u64, catch_up: bool, wake_latency_ns: u64) -> rt::LoopTick {
+        rt::LoopTick { index, catch_up, wake_latency_ns, missed_total: 0 }
+    }
+
     #[test]
     fn a_wake_later_than_a_period_makes_the_caught_up_frames_stale_at_once() {
-        let cfg = crate::config::Config::load_with_env(None, std::iter::empty()).expect("config");
-        let plan = Plan::compile(&cfg).expect("plan");
-        let period_ns = u64::from(plan.period_us) * 1000;
-        let (mut body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, 1_000_000_000, 0);
-        let tick = |index, catch_up, wake_latency_ns| rt::LoopTick {
-            index,
-            catch_up,
-            wake_latency_ns,
-            missed_total: 0,
-        };
-        let mut frame = [0u8; 64];
-        let n = plan.channels[0].input_frame(500.0, 0, &mut frame);
-        let (id, ext) = (plan.channels[0].route.id, plan.channels[0].route.extended);
-        ports.inputs.publish(0, 1_000_000_000, id, ext, &frame[..n]);
+        let Rig { mut body, mut ports, period_ns } = Rig::new();
         for k in 0..100 {
             let _ = body.tick(tick(k, false, 20_000));
         }
@@ -481,19 +494,7 @@ mod tests {
 
     #[test]
     fn a_stall_keeps_its_overrun_until_the_transmitter_has_sent_a_pressure_frame_after_it() {
-        let cfg = crate::config::Config::load_with_env(None, std::iter::empty()).expect("config");
-        let plan = Plan::compile(&cfg).expect("plan");
-        let (mut body, mut ports) = LoopBody::new(&plan, cfg.rt.overrun_after_us, 1_000_000_000, 0);
-        let tick = |index, catch_up, wake_latency_ns| rt::LoopTick {
-            index,
-            catch_up,
-            wake_latency_ns,
-            missed_total: 0,
-        };
-        let mut frame = [0u8; 64];
-        let n = plan.channels[0].input_frame(500.0, 0, &mut frame);
-        let (id, ext) = (plan.channels[0].route.id, plan.channels[0].route.extended);
-        ports.inputs.publish(0, 1_000_000_000, id, ext, &frame[..n]);
+        let Rig { mut body, mut ports, .. } = Rig::new();
         // A transmitter that has sent tick 0's EPBE_Pressure, before the stall.
         ports.counters.tx_pressure_tick.store(1, Ordering::Relaxed);
         for k in 0..100 {
