@@ -134,7 +134,10 @@ fn dispatch(command: Command) -> Result<(), CliError> {
         }
         Command::Run { config, interface, record } => {
             service::init_daemon_logging();
-            service::run::run(&service::run::RunArgs { config, interface, record })
+            let result = service::run::run(&service::run::RunArgs { config, interface, record });
+            // The last lines before the exit's own message.
+            service::log::flush(std::time::Duration::from_secs(2));
+            result
         }
     }
 }

@@ -7,6 +7,7 @@ pub mod engine;
 #[cfg(feature = "fault-injection")]
 pub mod fault;
 pub mod latency;
+pub mod log;
 pub mod notify;
 pub mod replay;
 pub mod run;
@@ -82,24 +83,22 @@ pub fn compile_plan(config: &crate::config::Config) -> Result<crate::plan::Plan,
 }
 
 /// Logging for the daemon through tracing: to journald when systemd
-/// connected our output to the journal, else to standard error.
-/// `RUST_LOG` sets the level (default `info`).
+/// connected our output to the journal, else to standard error, written
+/// by a thread of its own so that no thread that logs waits on the output
+/// (`log.rs`). `RUST_LOG` sets the level (default `info`).
 pub fn init_daemon_logging() {
-    use tracing_subscriber::prelude::*;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let registry = tracing_subscriber::registry().with(filter);
     let journald = std::env::var_os("JOURNAL_STREAM").and_then(|_| tracing_journald::layer().ok());
-    let result = match journald {
-        Some(layer) => registry.with(layer).try_init(),
+    match journald {
+        Some(layer) => log::install(filter, layer),
         // Colour only on a terminal: a redirected stderr gets plain text.
         None => {
             use std::io::IsTerminal;
             let layer = tracing_subscriber::fmt::layer()
                 .with_writer(std::io::stderr)
                 .with_ansi(std::io::stderr().is_terminal());
-            registry.with(layer).try_init()
+            log::install(filter, layer)
         }
     };
-    let _ = result;
 }
