@@ -63,6 +63,27 @@ impl FakeSystemd {
     }
 }
 
+/// Every log event of the process, as text, from here on.
+fn capture_logs() -> Arc<std::sync::Mutex<Vec<u8>>> {
+    let logged = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let sink = logged.clone();
+    let writer = move || Sink(sink.clone());
+    tracing_subscriber::fmt().with_ansi(false).with_writer(writer).init();
+    logged
+}
+
+struct Sink(Arc<std::sync::Mutex<Vec<u8>>>);
+
+impl std::io::Write for Sink {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(buf);
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
 fn count(lines: &[String], line: &str) -> usize {
     lines.iter().filter(|l| *l == line).count()
 }
@@ -82,6 +103,7 @@ fn ready_after_the_first_tick_watchdog_only_while_ticking_stopping_at_shutdown()
         std::env::set_var("WATCHDOG_PID", std::process::id().to_string());
     }
     assert_eq!(notify::watchdog_interval(), Some(WATCHDOG));
+    let logged = capture_logs();
 
     let shared = Arc::new(LoopShared::new());
     let mode = Arc::new(AtomicU8::new(HOLD));
@@ -120,6 +142,11 @@ fn ready_after_the_first_tick_watchdog_only_while_ticking_stopping_at_shutdown()
     let running = systemd.collect(Duration::from_millis(500));
     assert!(count(&running, "WATCHDOG=1") >= 3, "{running:?}");
 
+    // A clean start logs no stall: the supervisor's first look comes one
+    // interval after READY, not at once.
+    let text = String::from_utf8_lossy(&logged.lock().unwrap()).into_owned();
+    assert!(!text.contains("has not ticked"), "a stall logged at a clean start: {text}");
+
     // 4. Stalled: after one ping that may already be on its way (progress
     //    moved since the supervisor's previous look), nothing.
     mode.store(STALL, Ordering::Release);
@@ -128,6 +155,8 @@ fn ready_after_the_first_tick_watchdog_only_while_ticking_stopping_at_shutdown()
     assert!(count(&stalled, "WATCHDOG=1") <= 1, "pinged while the loop was stalled: {stalled:?}");
 
     // 5. Ticking again: pings resume.
+    let text = String::from_utf8_lossy(&logged.lock().unwrap()).into_owned();
+    assert_eq!(text.matches("has not ticked").count(), 1, "the stall logged once: {text}");
     mode.store(RUN, Ordering::Release);
     systemd.wait_for("WATCHDOG=1", Duration::from_secs(5));
 

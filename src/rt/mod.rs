@@ -55,7 +55,7 @@ pub mod ticker;
 
 use std::marker::PhantomData;
 use std::ops::ControlFlow;
-use std::sync::atomic::{AtomicBool, AtomicI32, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 pub use stats::{LatencySnapshot, LatencyStats, SharedStats};
 pub use thread::{CpuWakeLatencyRequest, RtWarning, Scheduling, ThreadSetup, setup_current_thread};
@@ -93,11 +93,10 @@ pub struct LoopShared {
     pub progress: AtomicU64,
     /// The newest latency statistics, published once per [`STATS_PERIOD_NS`].
     pub stats: SharedStats,
-    /// Set once the loop thread is set up, with the SCHED_FIFO priority it
-    /// got in `fifo_priority` (0: the normal scheduler), which may be below
-    /// `[rt] priority` (the RLIMIT_RTPRIO ceiling).
-    set_up: AtomicBool,
-    fifo_priority: AtomicI32,
+    /// Set once the loop thread is set up: the scheduling it got, which
+    /// may be below `[rt] priority` (the RLIMIT_RTPRIO ceiling), memory
+    /// and idle states.
+    setup: std::sync::OnceLock<ThreadSetup>,
 }
 
 impl LoopShared {
@@ -110,18 +109,19 @@ impl LoopShared {
         self.stop.store(true, Ordering::Release);
     }
 
-    /// The SCHED_FIFO priority the loop thread runs at, once it is set up
-    /// (waited for, polling every ms, up to `wait`): `Some(p)`, or `None`
-    /// under the normal scheduler or when it was not set up in time.
-    pub fn loop_priority(&self, wait: std::time::Duration) -> Option<i32> {
+    /// The loop thread's setup, once it is done (waited for, polling
+    /// every ms, up to `wait`); `None` when it was not done in time.
+    pub fn loop_setup(&self, wait: std::time::Duration) -> Option<&ThreadSetup> {
         let until = std::time::Instant::now() + wait;
-        while !self.set_up.load(Ordering::Acquire) {
+        loop {
+            if let Some(setup) = self.setup.get() {
+                return Some(setup);
+            }
             if std::time::Instant::now() >= until {
                 return None;
             }
             std::thread::sleep(std::time::Duration::from_millis(1));
         }
-        Some(self.fifo_priority.load(Ordering::Relaxed)).filter(|&p| p > 0)
     }
 }
 
@@ -170,7 +170,10 @@ impl LoopThread {
     pub fn setup(rt: &RtSection) -> LoopThread {
         let mut setup = setup_current_thread(rt);
         let cpu_wake_latency = if rt.priority > 0 {
-            CpuWakeLatencyRequest::hold(0).map_err(|w| setup.warnings.push(w)).ok()
+            // Not a warning: a sandboxed service cannot open the device,
+            // and tuned or the kernel command line may limit idle states
+            // system-wide instead. The start's summary says which.
+            CpuWakeLatencyRequest::hold(0).map_err(|w| setup.idle_not_limited = Some(w)).ok()
         } else {
             None
         };
@@ -244,11 +247,6 @@ where
 {
     let thread = LoopThread::setup(rt);
     thread.setup_report().log_warnings();
-    let fifo = match thread.setup_report().scheduling {
-        Scheduling::Fifo(p) => p,
-        Scheduling::Normal => 0,
-    };
-    shared.fifo_priority.store(fifo, Ordering::Relaxed);
-    shared.set_up.store(true, Ordering::Release);
+    let _ = shared.setup.set(thread.setup_report().clone());
     thread.run(shared, body)
 }

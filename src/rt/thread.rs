@@ -76,9 +76,8 @@ impl fmt::Display for RtWarning {
             }
             RtWarning::CpuIdleNotLimited { errno } => write!(
                 f,
-                "[rt] priority: cannot hold {CPU_DMA_LATENCY} at 0 ({}): idle CPUs may sleep in deep \
-                 states and wake the loop late; grant write access to it, or limit idle states \
-                 system-wide",
+                "{CPU_DMA_LATENCY}: {}; idle CPUs may sleep in deep states and wake the loop late \
+                 unless idle states are limited system-wide",
                 strerror(*errno)
             ),
         }
@@ -101,6 +100,8 @@ pub struct ThreadSetup {
     pub cpu: Option<usize>,
     /// The CPU wake-up latency held through [`CPU_DMA_LATENCY`], µs.
     pub cpu_wake_latency_us: Option<u32>,
+    /// Why a realtime loop holds no wake-up latency, if it does not.
+    pub idle_not_limited: Option<RtWarning>,
     pub warnings: Vec<RtWarning>,
 }
 
@@ -168,7 +169,14 @@ pub fn setup_current_thread(rt: &RtSection) -> ThreadSetup {
 
     prefault_stack();
 
-    ThreadSetup { scheduling, memory_locked, cpu, cpu_wake_latency_us: None, warnings }
+    ThreadSetup {
+        scheduling,
+        memory_locked,
+        cpu,
+        cpu_wake_latency_us: None,
+        idle_not_limited: None,
+        warnings,
+    }
 }
 
 /// A PM QoS request that keeps every CPU out of idle states slower to
@@ -178,7 +186,8 @@ pub fn setup_current_thread(rt: &RtSection) -> ThreadSetup {
 /// what cyclictest does by default, and worth tens of microseconds on a
 /// virtual machine (haltpoll) or a laptop-class CPU. It costs power:
 /// idle CPUs spin. The file is root's by default; a sandboxed service
-/// gets a [`RtWarning::CpuIdleNotLimited`] instead.
+/// gets a [`RtWarning::CpuIdleNotLimited`] instead, which the loop reports
+/// at info (`ThreadSetup::idle_not_limited`).
 #[derive(Debug)]
 pub struct CpuWakeLatencyRequest {
     _file: std::fs::File,

@@ -83,7 +83,9 @@ pub fn supervise(shared: &LoopShared, watchdog_timeout: Option<Duration>) {
 
     let ping_every = watchdog_timeout.map(|w| w / 2);
     let mut last_progress = shared.progress.load(Ordering::Acquire);
-    let mut next_ping = Instant::now();
+    // The first look is one interval after READY: the loop has just
+    // ticked, and a look at once would find no progress since.
+    let mut next_ping = Instant::now() + ping_every.unwrap_or_default();
     let mut stalled = false;
     let mut last_samples = 0;
     loop {

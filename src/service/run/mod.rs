@@ -125,7 +125,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     // The transmitter is this thread from here on. It sleeps every
     // period, as the loop does. The threads spawned above keep their own
     // scheduling; none is spawned after this.
-    transmit::raise_below_loop(&shared);
+    transmit::raise_below_loop(&shared, &counters);
     let io_result: Result<(), CliError> = runtime.block_on(async {
         let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
             .map_err(|e| software("SIGTERM handler", &e))?;

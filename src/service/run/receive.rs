@@ -8,7 +8,7 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use super::handover::InputPublisher;
-use super::shared::{BACKOFF_MAX, BACKOFF_MIN, Counters, rx_priority};
+use super::shared::{BACKOFF_MAX, BACKOFF_MIN, Counters, Placed, rx_priority};
 use crate::can::socket::{self, OpenError, Received, RxFrame, RxSocket};
 use crate::plan::Plan;
 use crate::rt::{self, LoopShared};
@@ -30,7 +30,7 @@ pub(super) fn receive_thread(
     if let Some(c) = cpu {
         pin(c);
     }
-    raise_above_loop(&shared);
+    raise_above_loop(&shared, &counters);
     let Ok(runtime) = tokio::runtime::Builder::new_current_thread().enable_all().build() else {
         tracing::error!("receive thread: cannot start its runtime; no input will be read");
         return;
@@ -63,25 +63,42 @@ fn pin(cpu: usize) {
 /// (an RLIMIT_RTPRIO ceiling may have lowered it); where the ceiling is
 /// the loop's own priority, to that: still above everything but the loop.
 /// It stays under the normal scheduler when the loop does.
-fn raise_above_loop(shared: &LoopShared) {
-    if let Some(lp) = shared.loop_priority(Duration::from_secs(2))
-        && let p = rx_priority(lp)
-        && let Err(errno) = rt::thread::set_fifo(p)
-    {
-        let at_loop = p != lp && rt::thread::set_fifo(lp).is_ok();
+fn raise_above_loop(shared: &LoopShared, counters: &Counters) {
+    let setup = shared.loop_setup(Duration::from_secs(2));
+    let Some(setup) = setup else {
         tracing::warn!(
-            "receive thread: SCHED_FIFO {p} not permitted ({}); {}",
-            std::io::Error::from_raw_os_error(errno),
-            if at_loop {
-                format!(
-                    "running at the loop's priority {lp}: inputs that arrive while the loop catches up \
-                     after a stall may be applied late"
-                )
-            } else {
-                "inputs that arrive while the loop catches up after a stall will be applied late".to_string()
-            }
+            "receive thread: the loop was not set up within 2 s; the receive thread stays under the normal \
+             scheduler, and inputs that arrive while the loop catches up after a stall will be applied late"
         );
-    }
+        counters.placement.record(Placed::Receiver, None, None);
+        return;
+    };
+    let rt::Scheduling::Fifo(lp) = setup.scheduling else {
+        counters.placement.record(Placed::Receiver, None, Some(setup));
+        return;
+    };
+    let p = rx_priority(lp);
+    let got = match rt::thread::set_fifo(p) {
+        Ok(()) => Some(p),
+        Err(errno) => {
+            let at_loop = p != lp && rt::thread::set_fifo(lp).is_ok();
+            tracing::warn!(
+                "receive thread: SCHED_FIFO {p} not permitted ({}); {}",
+                std::io::Error::from_raw_os_error(errno),
+                if at_loop {
+                    format!(
+                        "running at the loop's priority {lp}: inputs that arrive while the loop catches up \
+                         after a stall may be applied late"
+                    )
+                } else {
+                    "inputs that arrive while the loop catches up after a stall will be applied late"
+                        .to_string()
+                }
+            );
+            at_loop.then_some(lp)
+        }
+    };
+    counters.placement.record(Placed::Receiver, got, Some(setup));
 }
 
 /// One input bus: reads its frames into the publisher, reopening the

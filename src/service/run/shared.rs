@@ -3,7 +3,7 @@
 //! receive and transmit threads sit relative to the loop's priority. A
 //! leaf: it uses no other file of `run`.
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicI32, AtomicU8, AtomicU64, Ordering};
 use std::time::Duration;
 
 use crate::service::engine::OutFrame;
@@ -47,6 +47,8 @@ pub struct Counters {
     /// sent (0 before its first): the loop keeps a stall's Overrun until
     /// one computed after the stall is out (see `LoopBody::health`).
     pub tx_pressure_tick: AtomicU64,
+    /// The scheduling the receive thread and the transmitter got.
+    pub(super) placement: Placement,
 }
 
 impl Counters {
@@ -112,6 +114,66 @@ pub struct TxFrame {
     pub pressure: bool,
 }
 
+/// Where the receive thread and the transmitter were placed, each once at
+/// start, so that the one that reports second logs, once and at info, how
+/// every realtime thread is scheduled and whether idle states are limited.
+#[derive(Default, Debug)]
+pub(super) struct Placement {
+    /// SCHED_FIFO priority + 1 (1: the normal scheduler, 0: not yet).
+    rx: AtomicI32,
+    tx: AtomicI32,
+    reported: AtomicU8,
+}
+
+/// Which of the two [`Placement`] records.
+#[derive(Clone, Copy, Debug)]
+pub(super) enum Placed {
+    Receiver,
+    Transmitter,
+}
+
+impl Placement {
+    /// Records that `who` runs at `fifo` (None: the normal scheduler);
+    /// the second of the two logs the line, with the loop's `setup` (None:
+    /// the loop was not set up in time).
+    pub(super) fn record(&self, who: Placed, fifo: Option<i32>, setup: Option<&crate::rt::ThreadSetup>) {
+        let slot = match who {
+            Placed::Receiver => &self.rx,
+            Placed::Transmitter => &self.tx,
+        };
+        slot.store(fifo.map_or(1, |p| p + 1), Ordering::Release);
+        if self.reported.fetch_add(1, Ordering::AcqRel) == 1 {
+            tracing::info!("{}", self.line(setup));
+        }
+    }
+
+    /// The start's line: e.g. `realtime threads: loop SCHED_FIFO 80
+    /// (memory locked), receiver SCHED_FIFO 81, transmitter SCHED_FIFO 79;
+    /// idle states held at 0 µs`.
+    fn line(&self, setup: Option<&crate::rt::ThreadSetup>) -> String {
+        let sched = |v: i32| match v {
+            0 => "unknown".to_string(),
+            1 => "SCHED_OTHER".to_string(),
+            p => format!("SCHED_FIFO {}", p - 1),
+        };
+        let (rx, tx) = (sched(self.rx.load(Ordering::Acquire)), sched(self.tx.load(Ordering::Acquire)));
+        let Some(setup) = setup else {
+            return format!("realtime threads: loop not set up yet, receiver {rx}, transmitter {tx}");
+        };
+        let lp = match setup.scheduling {
+            crate::rt::Scheduling::Fifo(p) => format!("SCHED_FIFO {p}"),
+            crate::rt::Scheduling::Normal => "SCHED_OTHER".to_string(),
+        };
+        let memory = if setup.memory_locked { "memory locked" } else { "memory not locked" };
+        let idle = match (setup.cpu_wake_latency_us, &setup.idle_not_limited) {
+            (Some(us), _) => format!("idle states held at {us} µs"),
+            (None, Some(why)) => format!("idle states not limited ({why})"),
+            (None, None) => "idle states not limited (a loop under the normal scheduler)".to_string(),
+        };
+        format!("realtime threads: loop {lp} ({memory}), receiver {rx}, transmitter {tx}; {idle}")
+    }
+}
+
 /// The receive thread's SCHED_FIFO priority for the loop's (the one it
 /// got): one step above it, capped at 99.
 pub(super) fn rx_priority(loop_priority: i32) -> i32 {
@@ -128,6 +190,32 @@ pub(super) fn tx_priority(loop_priority: i32) -> Option<i32> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_start_line_names_every_thread_and_the_idle_states() {
+        let setup = crate::rt::ThreadSetup {
+            scheduling: crate::rt::Scheduling::Fifo(80),
+            memory_locked: true,
+            cpu: None,
+            cpu_wake_latency_us: None,
+            idle_not_limited: Some(crate::rt::RtWarning::CpuIdleNotLimited { errno: libc::ENOENT }),
+            warnings: Vec::new(),
+        };
+        let p = Placement::default();
+        p.record(Placed::Receiver, Some(81), Some(&setup));
+        assert_eq!(p.reported.load(Ordering::Relaxed), 1, "the first of the two logs nothing");
+        p.record(Placed::Transmitter, None, Some(&setup));
+        let line = p.line(Some(&setup));
+        assert!(
+            line.starts_with(
+                "realtime threads: loop SCHED_FIFO 80 (memory locked), receiver SCHED_FIFO 81, \
+                 transmitter SCHED_OTHER; idle states not limited (/dev/cpu_dma_latency: No such file"
+            ),
+            "{line}"
+        );
+        let held = crate::rt::ThreadSetup { cpu_wake_latency_us: Some(0), idle_not_limited: None, ..setup };
+        assert!(p.line(Some(&held)).ends_with("; idle states held at 0 µs"));
+    }
 
     #[test]
     fn the_receiver_sits_one_step_above_the_loop_and_the_transmitter_one_below() {

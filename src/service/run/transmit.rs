@@ -7,7 +7,7 @@ use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use super::record::Recorded;
-use super::shared::{BACKOFF_MAX, BACKOFF_MIN, Counters, TxFrame, report_counters, tx_priority};
+use super::shared::{BACKOFF_MAX, BACKOFF_MIN, Counters, Placed, TxFrame, report_counters, tx_priority};
 use crate::can::j1939;
 use crate::can::socket::{Sent, TxSocket};
 use crate::plan::Plan;
@@ -85,17 +85,33 @@ impl TxContext<'_> {
 /// the loop computed in time go out stale or are dropped (docs/service.md
 /// "The daemon's threads"). A loop refused SCHED_FIFO has said so; the
 /// transmitter then stays under the normal scheduler too.
-pub(super) fn raise_below_loop(shared: &LoopShared) {
-    let loop_priority = shared.loop_priority(Duration::from_secs(2));
-    if let Some(p) = loop_priority.and_then(tx_priority)
-        && let Err(errno) = rt::thread::set_fifo(p)
-    {
+pub(super) fn raise_below_loop(shared: &LoopShared, counters: &Counters) {
+    let setup = shared.loop_setup(Duration::from_secs(2));
+    if setup.is_none() {
         tracing::warn!(
-            "transmitter: SCHED_FIFO {p} not permitted ({}); on a busy CPU estimates may go out late or \
-             be dropped as stale",
-            std::io::Error::from_raw_os_error(errno)
+            "transmitter: the loop was not set up within 2 s; the transmitter stays under the normal scheduler, \
+             and on a busy CPU estimates may go out late or be dropped as stale"
         );
     }
+    let loop_priority = setup.and_then(|s| match s.scheduling {
+        rt::Scheduling::Fifo(p) => Some(p),
+        rt::Scheduling::Normal => None,
+    });
+    let got = match loop_priority.and_then(tx_priority) {
+        Some(p) => match rt::thread::set_fifo(p) {
+            Ok(()) => Some(p),
+            Err(errno) => {
+                tracing::warn!(
+                    "transmitter: SCHED_FIFO {p} not permitted ({}); on a busy CPU estimates may go out late \
+                     or be dropped as stale",
+                    std::io::Error::from_raw_os_error(errno)
+                );
+                None
+            }
+        },
+        None => None,
+    };
+    counters.placement.record(Placed::Transmitter, got, setup);
 }
 
 /// The claims of bus `b` on a newly opened socket: made at the first
