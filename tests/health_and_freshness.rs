@@ -221,3 +221,92 @@ fn output_counters_wrap_at_their_length_and_checksums_may_be_motorola() {
         assert_eq!(f.data[7], crc8_j1850(&f.data[..7]), "frame {n}: CRC in byte 7");
     }
 }
+
+/// Steps `b` without input until the engine's tick is `until`.
+fn idle_until(b: &mut Bench, until: u64) {
+    while b.engine.tick() < until {
+        b.tick(false, LoopHealth::default());
+    }
+}
+
+#[test]
+fn freshness_turns_exactly_at_stale_after_and_lost_after() {
+    let mut b = Bench::new(bundled());
+    let (stale, lost) = {
+        let ch = &b.engine.plan().channels[0];
+        (ch.stale_after_ticks, ch.lost_after_ticks)
+    };
+    idle_until(&mut b, 1000);
+    b.input(500.0);
+    let at = b.engine.tick();
+    let status_at = |b: &mut Bench, tick: u64| {
+        idle_until(b, tick);
+        b.engine.view(0).status
+    };
+    assert_eq!(status_at(&mut b, at + stale), Status::Valid, "{stale} ticks old: still fresh");
+    assert_eq!(status_at(&mut b, at + stale + 1), Status::InputStale);
+    assert_eq!(status_at(&mut b, at + lost), Status::InputStale, "{lost} ticks old: not lost yet");
+    assert_eq!(status_at(&mut b, at + lost + 1), Status::InputLost);
+}
+
+#[test]
+fn an_invalid_frame_counts_for_stale_after_from_its_own_tick() {
+    let mut b = Bench::new(bundled());
+    let stale = b.engine.plan().channels[0].stale_after_ticks;
+    idle_until(&mut b, 1000);
+    b.input(500.0);
+    b.tick(false, LoopHealth::default());
+    // Nothing rejected: no change.
+    b.engine.note_rejected(0, 0);
+    assert_eq!((b.engine.view(0).status, b.engine.rejected(0)), (Status::Valid, 0));
+    // Two frames rejected at the receiver, at tick 1001.
+    let at = b.engine.tick();
+    b.engine.note_rejected(0, 2);
+    assert_eq!((b.engine.view(0).status, b.engine.rejected(0)), (Status::InputInvalid, 2));
+    idle_until(&mut b, at + stale);
+    assert_eq!(b.engine.view(0).status, Status::InputInvalid, "{stale} ticks after the invalid frame");
+    // Past stale_after of the invalid frame: the valid one's age decides.
+    idle_until(&mut b, at + stale + 1);
+    assert_eq!(b.engine.view(0).status, Status::InputStale);
+}
+
+#[test]
+fn a_clock_step_loses_the_input_at_once() {
+    let mut b = Bench::new(bundled());
+    b.input(500.0);
+    b.tick(false, LoopHealth::default());
+    assert_eq!(b.engine.view(0).status, Status::Valid);
+    b.engine.restart_inputs();
+    assert_eq!(b.engine.view(0).status, Status::InputLost);
+}
+
+#[test]
+fn an_input_exactly_lost_after_the_previous_one_continues_the_model() {
+    // At rest at 100 kPa, then 800 kPa: the chamber fills. The next frame
+    // comes exactly lost_after_ms later: not lost, so the model goes on
+    // (a twin that got no frame has the same state); one tick later it
+    // would start again at rest at 800 kPa.
+    let fill = |gap_extra: u64| {
+        let mut b = Bench::new(bundled());
+        let lost = b.engine.plan().channels[0].lost_after_ticks;
+        for k in 0..300 {
+            b.input(100.0);
+            idle_until(&mut b, 10 * (k + 1));
+        }
+        b.input(800.0);
+        let at = b.engine.tick();
+        idle_until(&mut b, at + lost + gap_extra);
+        let twin = b.engine.view(0).estimate.map(|e| e.p_chamber_kpa);
+        b.input(800.0);
+        let after = b.engine.view(0).estimate.expect("estimating").p_chamber_kpa;
+        (twin, after)
+    };
+    let (twin, after) = fill(0);
+    let twin = twin.expect("not lost: estimating");
+    // Within a second the chamber is near 800 kPa, but not at rest there.
+    assert!(twin < 800.0 - 1e-6, "the chamber is still filling: {twin} kPa");
+    assert_eq!(after, twin, "exactly lost_after_ms: the model goes on");
+    let (lost, restarted) = fill(1);
+    assert_eq!(lost, None, "lost: nothing estimated");
+    assert_eq!(restarted, 800.0, "one tick later: at rest at the new input");
+}
