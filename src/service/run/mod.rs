@@ -133,8 +133,8 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         tokio::select! {
             _ = transmit => Ok(()),
             died = threads.supervise() => Err(died),
-            _ = tokio::signal::ctrl_c() => { tracing::info!("SIGINT: stopping"); Ok(()) }
-            _ = sigterm.recv() => { tracing::info!("SIGTERM: stopping"); Ok(()) }
+            interrupted = tokio::signal::ctrl_c() => stop_on("SIGINT", interrupted.map(Some)),
+            terminated = sigterm.recv() => stop_on("SIGTERM", Ok(terminated)),
         }
     });
     shared.request_stop();
@@ -147,6 +147,22 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         log_stop(&report, &counters);
     }
     result
+}
+
+/// The end of `run` on a signal: `Ok` for the signal itself; exit 70
+/// when its handler could not be registered or its stream ended, which
+/// leaves the daemon unable to hear the signal and is no clean stop.
+fn stop_on(signal: &str, received: std::io::Result<Option<()>>) -> Result<(), CliError> {
+    let failed =
+        |why: String| CliError::new(crate::error::exit::SOFTWARE, format!("{signal} handler: {why}"));
+    match received {
+        Ok(Some(())) => {
+            tracing::info!("{signal}: stopping");
+            Ok(())
+        }
+        Ok(None) => Err(failed("the signal stream ended".into())),
+        Err(e) => Err(failed(format!("cannot be registered: {e}"))),
+    }
 }
 
 /// The error for a part of the daemon that could not be started.
@@ -294,4 +310,21 @@ fn log_stop(report: &rt::LoopReport, counters: &Counters) {
         frames_sent = counters.tx_sent.load(Ordering::Relaxed),
         "loop stopped"
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_signal_handler_that_fails_is_exit_70_not_a_clean_stop() {
+        assert!(stop_on("SIGTERM", Ok(Some(()))).is_ok());
+        let ended = stop_on("SIGTERM", Ok(None)).unwrap_err();
+        assert_eq!((ended.status, ended.message.as_str()), (70, "SIGTERM handler: the signal stream ended"));
+        let refused = stop_on("SIGINT", Err(std::io::Error::other("no"))).unwrap_err();
+        assert_eq!(
+            (refused.status, refused.message.as_str()),
+            (70, "SIGINT handler: cannot be registered: no")
+        );
+    }
 }
