@@ -130,9 +130,11 @@ fn dispatch(command: Command) -> Result<(), CliError> {
             })
         }
         Command::Latency { config, seconds, json } => {
+            epb_estimator::rt::thread::one_malloc_arena();
             service::latency::run(&service::latency::LatencyArgs { config, seconds, json })
         }
         Command::Run { config, interface, record } => {
+            epb_estimator::rt::thread::one_malloc_arena();
             service::init_daemon_logging();
             let result = service::run::run(&service::run::RunArgs { config, interface, record });
             // The last lines before the exit's own message.

@@ -17,9 +17,33 @@ use crate::config::RtSection;
 /// Documentation/power/pm_qos_interface.rst).
 pub const CPU_DMA_LATENCY: &str = "/dev/cpu_dma_latency";
 
+/// The loop thread's stack: room for [`PREFAULT_STACK_BYTES`] and far
+/// more than a tick uses. With `mlockall(MCL_FUTURE)` every byte of a
+/// thread's stack is locked, so none is larger than its work needs.
+pub const LOOP_STACK_BYTES: usize = 1024 * 1024;
+
+/// The stack of the receive thread (its own current-thread tokio runtime
+/// and one future per bus).
+pub const RECEIVE_STACK_BYTES: usize = 512 * 1024;
+
+/// The stack of the threads that only sleep, poll and write (notify,
+/// record, log).
+pub const HELPER_STACK_BYTES: usize = 256 * 1024;
+
+/// One malloc arena for the whole process instead of glibc's one per
+/// thread under contention: each arena reserves 64 MiB of address space,
+/// which `mlockall` counts as locked (VmLck) even where it is never
+/// touched. The loop never allocates, and the other threads allocate
+/// rarely, so the shared arena's lock costs nothing that matters. Call it
+/// before any thread is spawned.
+pub fn one_malloc_arena() {
+    // SAFETY: mallopt only sets a malloc parameter; no pointer involved.
+    let _ = unsafe { libc::mallopt(libc::M_ARENA_MAX, 1) };
+}
+
 /// How much stack [`setup_current_thread`] touches so the loop never
-/// page-faults on it: far more than a tick uses, a fraction of the 2 MiB
-/// that Rust gives a spawned thread.
+/// page-faults on it: far more than a tick uses, a quarter of
+/// [`LOOP_STACK_BYTES`].
 pub const PREFAULT_STACK_BYTES: usize = 256 * 1024;
 
 /// A step of the setup that the system refused.

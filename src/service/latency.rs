@@ -116,6 +116,7 @@ pub fn measure(cfg: &Config, seconds: f64) -> Result<LatencyRun, CliError> {
     let (report, tid) = std::thread::scope(|s| {
         std::thread::Builder::new()
             .name("epb-loop".into())
+            .stack_size(crate::rt::thread::LOOP_STACK_BYTES)
             .spawn_scoped(s, || {
                 let thread = LoopThread::setup(&rt);
                 for w in &thread.setup_report().warnings {

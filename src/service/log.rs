@@ -203,10 +203,13 @@ where
     let dropped = front.dropped.clone();
     let sink = Dispatch::new(tracing_subscriber::registry().with(output));
     let writer_dropped = dropped.clone();
-    let spawned = std::thread::Builder::new().name("epb-log".into()).spawn(move || {
-        normal_scheduler();
-        write_events(rx, writer_dropped, sink);
-    });
+    let spawned = std::thread::Builder::new()
+        .name("epb-log".into())
+        .stack_size(crate::rt::thread::HELPER_STACK_BYTES)
+        .spawn(move || {
+            normal_scheduler();
+            write_events(rx, writer_dropped, sink);
+        });
     if spawned.is_err() || tracing_subscriber::registry().with(filter).with(front).try_init().is_err() {
         return false;
     }

@@ -49,7 +49,10 @@ pub fn watchdog_interval() -> Option<Duration> {
 /// from the environment. Join it after setting `shared.stop`.
 pub fn spawn_supervisor(shared: Arc<LoopShared>) -> io::Result<JoinHandle<()>> {
     let interval = watchdog_interval();
-    std::thread::Builder::new().name("epb-notify".into()).spawn(move || supervise(&shared, interval))
+    std::thread::Builder::new()
+        .name("epb-notify".into())
+        .stack_size(crate::rt::thread::HELPER_STACK_BYTES)
+        .spawn(move || supervise(&shared, interval))
 }
 
 /// The supervisor: sends READY=1 once the loop has run its first tick;

@@ -97,6 +97,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     let rt_section = config.rt.clone();
     let loop_thread = std::thread::Builder::new()
         .name("epb-loop".into())
+        .stack_size(rt::thread::LOOP_STACK_BYTES)
         .spawn(move || rt::run_loop(&rt_section, &loop_shared, |tick| body.tick(tick)))
         .map_err(|e| software("loop thread", &e))?;
     let supervisor = super::notify::spawn_supervisor(shared.clone()).map_err(|e| software("notifier", &e))?;
@@ -108,6 +109,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
         let (plan, shared, counters) = (plan.clone(), shared.clone(), counters.clone());
         std::thread::Builder::new()
             .name("epb-rx".into())
+            .stack_size(rt::thread::RECEIVE_STACK_BYTES)
             .spawn(move || receive::receive_thread(plan, publisher, rx_cpu, shared, counters))
             .map_err(|e| software("receive thread", &e))?
     };
@@ -201,6 +203,7 @@ fn spawn_record_writer(
     let (done, buses) = (done.clone(), plan.buses.clone());
     let thread = std::thread::Builder::new()
         .name("epb-record".into())
+        .stack_size(rt::thread::HELPER_STACK_BYTES)
         .spawn(move || -> Result<(), String> {
             record::write_record(&mut w, &path, &buses, &mut consumed, &mut sent, realtime_offset_ns, &done)
         })
