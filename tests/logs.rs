@@ -198,6 +198,9 @@ fn every_kind_of_candump_line_is_skipped_and_counted() {
             xl: n,
             drop_notices: n,
             dropped_frames: 2 * n,
+            record_gaps: 0,
+            not_recorded: 0,
+            first_record_gap: None,
             blank: n,
             malformed: 0,
             first_malformed: None,
@@ -625,4 +628,31 @@ fn a_log_on_standard_input() {
     writer.join().expect("writer thread").expect("write the log");
     expect(&out, OK, &["replay of -: "], "stdin");
     assert_eq!(std::fs::read_to_string(d.join("stdin.out")).unwrap(), plain);
+}
+
+#[test]
+fn a_record_gap_is_counted_and_replay_says_where_the_record_is_incomplete() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut l = lines(&base_log());
+    let at = l.len() / 2;
+    l.insert(at, "RECORDGAP: 12 frames not recorded (the record writer fell behind)".to_string());
+    write(dir.path(), "gap.log", join(&l));
+    let (with_gap, err) = replay_file(dir.path(), "gap.log", &[]);
+    assert!(
+        err.contains(&format!(
+            "the record lacks 12 frames its run used or sent (1 RECORDGAP lines, the first at gap.log:{})",
+            at + 1
+        )),
+        "{err}"
+    );
+    // The line itself changes nothing: the same output as without it.
+    l.remove(at);
+    write(dir.path(), "plain.log", join(&l));
+    let (plain, err) = replay_file(dir.path(), "plain.log", &[]);
+    assert_eq!(with_gap, plain);
+    assert!(!err.contains("RECORDGAP"), "{err}");
+    // A RECORDGAP line without its count is bad data, naming the line.
+    write(dir.path(), "bad.log", "RECORDGAP: some\n");
+    let out = run_in(dir.path(), &["replay", "bad.log", "-o", "bad.out"], &[]);
+    expect(&out, 65, &["bad.log:1", "a RECORDGAP line without a count of frames"], "bad.log");
 }

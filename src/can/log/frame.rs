@@ -59,6 +59,11 @@ pub struct LineCounts {
     /// capture lost.
     pub drop_notices: u64,
     pub dropped_frames: u64,
+    /// `RECORDGAP:` notices of `run --record`, the frames they say the
+    /// record lacks, and the line of the first.
+    pub record_gaps: u64,
+    pub not_recorded: u64,
+    pub first_record_gap: Option<usize>,
     /// Empty or all-blank lines.
     pub blank: u64,
     /// Lines that are not candump `-L`, skipped by a lenient reader (a

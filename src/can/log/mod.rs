@@ -10,6 +10,7 @@
 //! ```text
 //! line      = "(" sec "." frac ")" SP+ iface SP frame [ SP direction ]
 //!           | "DROPCOUNT: dropped N CAN frame(s) on 'IF' socket (total drops M)"
+//!           | "RECORDGAP: N frame(s) not recorded" [ SP text ]  ; run --record's own
 //! frac      = 6DIGIT | 9DIGIT              ; µs, or ns with candump -N
 //! iface     = padded to the longest name   ; candump aligns them: "( ) vcan0" / "(…)  can0"
 //! frame     = sff "#" classic | eff "#" classic | err "#" classic
@@ -27,7 +28,9 @@
 //! ([`LogReader::set_fd_frames`]; `replay` does, and takes an FD frame only as
 //! the input of a CAN FD message, as `run` does); they are returned as
 //! [`LogFrame`]s. Remote, error and CAN XL frames, candump's `DROPCOUNT`
-//! notices and blank lines are skipped and counted ([`LineCounts`]), as are
+//! notices, the `RECORDGAP` notices of `run --record` (frames the record
+//! lacks because its writer fell behind) and blank lines are skipped and
+//! counted ([`LineCounts`]), as are
 //! CAN FD frames for a reader that did not ask for them. Only a line that
 //! is not candump `-L` at all is bad data, an error naming the file, the
 //! line and the fault; a lenient reader skips and counts even those.

@@ -10,6 +10,7 @@ pub(super) enum Parsed<'a> {
     Skip(Skip),
     Blank,
     DropNotice(u64),
+    RecordGap(u64),
 }
 
 #[derive(Clone, Copy)]
@@ -138,6 +139,14 @@ fn parse_text(text: &str) -> Result<Parsed<'_>, String> {
         return match n {
             Some(n) => Ok(Parsed::DropNotice(n)),
             None => Err("a DROPCOUNT line without `dropped N`".into()),
+        };
+    }
+    if let Some(notice) = text.strip_prefix("RECORDGAP: ") {
+        // run --record: "RECORDGAP: 12 frames not recorded (…)".
+        let n = notice.split(' ').next().and_then(|n| n.parse().ok()).filter(|&n| n > 0);
+        return match n {
+            Some(n) => Ok(Parsed::RecordGap(n)),
+            None => Err("a RECORDGAP line without a count of frames".into()),
         };
     }
     // candump separates the fields with one space, but pads interface

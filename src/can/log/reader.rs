@@ -78,6 +78,11 @@ impl State {
                 c.drop_notices += 1;
                 c.dropped_frames = c.dropped_frames.saturating_add(n);
             }
+            Ok(Parsed::RecordGap(n)) => {
+                c.record_gaps += 1;
+                c.not_recorded = c.not_recorded.saturating_add(n);
+                c.first_record_gap.get_or_insert(self.line);
+            }
             Err(_) if self.lenient => {
                 c.malformed += 1;
                 c.first_malformed.get_or_insert(self.line);
@@ -382,6 +387,7 @@ mod tests {
 (0000000001.002300456) can0 456#04
 DROPCOUNT: dropped 3 CAN frames on 'can0' socket (total drops 3)
 DROPCOUNT: dropped 1 CAN frame on 'can0' socket (total drops 4)
+RECORDGAP: 7 frames not recorded (the record writer fell behind)
 
 
 (0000000001.002400) can0 456#
@@ -403,6 +409,9 @@ DROPCOUNT: dropped 1 CAN frame on 'can0' socket (total drops 4)
                 xl: 2,
                 drop_notices: 2,
                 dropped_frames: 4,
+                record_gaps: 1,
+                not_recorded: 7,
+                first_record_gap: Some(27),
                 blank: 2,
                 malformed: 0,
                 first_malformed: None,
@@ -434,7 +443,7 @@ DROPCOUNT: dropped 1 CAN frame on 'can0' socket (total drops 4)
         // Nanoseconds are cut to microseconds.
         assert_eq!(frames[9].t_us, 1_002_300);
         assert_eq!(frames[9].payload(), [4]);
-        assert_eq!(r.line(), 29);
+        assert_eq!(r.line(), 30);
         assert_eq!(r.position(), log.len() as u64);
     }
 

@@ -391,7 +391,7 @@ impl<'a> Replay<'a> {
     /// The end of a log that gave no input.
     fn no_input<R: BufRead>(&self, reader: &LogReader<R>) -> CliError {
         let l = reader.counts();
-        let candump = l.data + l.remote + l.error + l.fd + l.xl + l.drop_notices;
+        let candump = l.data + l.remote + l.error + l.fd + l.xl + l.drop_notices + l.record_gaps;
         if candump == 0 && l.malformed > 0 {
             return CliError::data(format!(
                 "no line of {} is a candump -L line: {} lines skipped",

@@ -134,6 +134,14 @@ impl std::fmt::Display for ReplaySummary {
                 l.dropped_frames, l.drop_notices
             )?;
         }
+        if let Some(line) = l.first_record_gap {
+            write!(
+                f,
+                "; the record lacks {} frames its run used or sent ({} RECORDGAP lines, the first at {}:{line}): \
+                 from there this replay may differ from the run",
+                l.not_recorded, l.record_gaps, self.name
+            )?;
+        }
         let seen: Vec<String> = Status::ALL
             .iter()
             .filter(|s| self.status_ticks[**s as usize] > 0)

@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
 use super::handover::{InputPublisher, InputWindow, SlotOut, first_taker, slot_is_fd, slot_map, slot_pair};
-use super::record::{RECORD_RING, Recorded, record};
+use super::record::{RECORD_RING, RecordTx, Recorded, record};
 use super::shared::{Counters, TxFrame};
 use crate::plan::{ChannelPlan, Plan};
 use crate::rt;
@@ -41,7 +41,7 @@ pub struct LoopBody {
     overrun_after_ns: u64,
     counters: Arc<Counters>,
     out_tx: rtrb::Producer<TxFrame>,
-    rec_tx: Option<rtrb::Producer<Recorded>>,
+    rec_tx: Option<RecordTx>,
     /// CLOCK_REALTIME − CLOCK_MONOTONIC, for record timestamps.
     realtime_offset_ns: i128,
     /// How late this tick's frames count as (0 when its wake was on
@@ -62,6 +62,8 @@ pub struct LoopPorts {
     pub inputs: InputPublisher,
     pub out: rtrb::Consumer<TxFrame>,
     pub records: rtrb::Consumer<Recorded>,
+    /// The loop's frames that found the record ring full, not yet marked.
+    pub record_missing: Arc<std::sync::atomic::AtomicU64>,
     pub counters: Arc<Counters>,
 }
 
@@ -80,6 +82,8 @@ impl LoopBody {
             slot_channel.iter().map(|&(ch, is_request)| slot_pair(slot_is_fd(plan, ch, is_request))).unzip();
         let (out_tx, out) = rtrb::RingBuffer::<TxFrame>::new(OUT_RING);
         let (rec_tx, records) = rtrb::RingBuffer::<Recorded>::new(RECORD_RING);
+        let rec_tx = RecordTx::new(rec_tx);
+        let record_missing = rec_tx.missing();
         let counters = Arc::new(Counters::default());
         let body = LoopBody {
             engine: Engine::new(plan.clone()),
@@ -111,7 +115,7 @@ impl LoopBody {
             fault: crate::service::fault::Fault::from_env(),
         };
         let inputs = InputPublisher::new(plan, slot_in);
-        (body, LoopPorts { inputs, out, records, counters })
+        (body, LoopPorts { inputs, out, records, record_missing, counters })
     }
 
     /// Records nothing: the inputs consumed are not handed to a record
@@ -275,7 +279,7 @@ struct Take<'a> {
     /// receiver's reject count taken so far.
     applied: &'a mut u64,
     rejected_taken: &'a mut u64,
-    rec_tx: &'a mut Option<rtrb::Producer<Recorded>>,
+    rec_tx: &'a mut Option<RecordTx>,
     counters: &'a Counters,
     ch: usize,
     is_request: bool,
@@ -338,19 +342,7 @@ impl Take<'_> {
             // counter's step, here and in a replay of the record.
             self.engine.note_inputs_dropped(lost);
             if let Some(rec_tx) = self.rec_tx.as_mut() {
-                let r = Recorded {
-                    t_us,
-                    bus,
-                    id: 0,
-                    extended: false,
-                    len: 0,
-                    data: [0; 8],
-                    fd_data: None,
-                    dropped: lost,
-                };
-                if rec_tx.push(r).is_err() {
-                    counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
-                }
+                rec_tx.push(Recorded { t_us, bus, dropped: lost, ..Recorded::default() }, counters);
             }
         }
     }

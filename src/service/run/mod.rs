@@ -92,7 +92,7 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     if !recording {
         body.without_record();
     }
-    let LoopPorts { inputs: publisher, out: mut out_rx, records: rec_rx, counters } = ports;
+    let LoopPorts { inputs: publisher, out: mut out_rx, records: rec_rx, record_missing, counters } = ports;
     let loop_shared = shared.clone();
     let rt_section = config.rt.clone();
     let loop_thread = std::thread::Builder::new()
@@ -115,9 +115,12 @@ pub fn run(args: &RunArgs) -> Result<(), CliError> {
     };
     // What the transmitter sent, for the record.
     let (sent_tx, sent_rx) = rtrb::RingBuffer::<Recorded>::new(RECORD_RING);
+    let sent_tx = record::RecordTx::new(sent_tx);
+    let rings =
+        record::RecordRings { consumed: rec_rx, sent: sent_rx, missing: [record_missing, sent_tx.missing()] };
     let mut sent_tx = recording.then_some(sent_tx);
     let writer_done = Arc::new(AtomicBool::new(false));
-    let writer = spawn_record_writer(record, &plan, (rec_rx, sent_rx), realtime_offset_ns, &writer_done)?;
+    let writer = spawn_record_writer(record, &plan, rings, realtime_offset_ns, &writer_done)?;
     let threads = Threads { loop_thread, supervisor, rx, writer, writer_done };
 
     let runtime = tokio::runtime::Builder::new_current_thread()
@@ -173,10 +176,15 @@ fn software(what: &str, e: &dyn std::fmt::Display) -> CliError {
 }
 
 /// The `--record` file, created (with its directory) before anything
-/// starts, and its path for the writer's errors.
+/// starts, and its path for the writer's errors. An earlier record of
+/// that name is kept: the records before it move one number up
+/// (`F` → `F.1` → `F.2` …, [`record::KEEP_RECORDS`] kept), so a restart
+/// after a crash never overwrites the evidence of the crash.
 fn create_record(path: Option<&Path>) -> Result<Option<(BufWriter<File>, PathBuf)>, CliError> {
     let Some(p) = path else { return Ok(None) };
     crate::error::create_parent(p)?;
+    record::keep_earlier(p)
+        .map_err(|e| CliError::io(format!("{}: cannot keep the earlier record: {e}", p.display())))?;
     let file = File::create(p).map_err(|e| CliError::io(format!("{}: cannot create: {e}", p.display())))?;
     Ok(Some((BufWriter::new(file), p.to_path_buf())))
 }
@@ -195,7 +203,7 @@ fn realtime_offset_ns() -> i128 {
 fn spawn_record_writer(
     file: Option<(BufWriter<File>, PathBuf)>,
     plan: &Plan,
-    (mut consumed, mut sent): (rtrb::Consumer<Recorded>, rtrb::Consumer<Recorded>),
+    mut rings: record::RecordRings,
     realtime_offset_ns: i128,
     done: &Arc<AtomicBool>,
 ) -> Result<Option<JoinHandle<Result<(), String>>>, CliError> {
@@ -205,7 +213,7 @@ fn spawn_record_writer(
         .name("epb-record".into())
         .stack_size(rt::thread::HELPER_STACK_BYTES)
         .spawn(move || -> Result<(), String> {
-            record::write_record(&mut w, &path, &buses, &mut consumed, &mut sent, realtime_offset_ns, &done)
+            record::write_record(&mut w, &path, &buses, &mut rings, realtime_offset_ns, &done)
         })
         .map_err(|e| software("record writer", &e))?;
     Ok(Some(thread))

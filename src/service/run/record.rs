@@ -4,7 +4,7 @@
 //! same ticks.
 
 use std::io::Write;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use super::handover::{CLASSIC, FD, InputSample};
@@ -37,6 +37,11 @@ pub struct Recorded {
     /// `replay` reads as
     /// [`Engine::note_inputs_dropped`](crate::service::engine::Engine::note_inputs_dropped)).
     pub dropped: u64,
+    /// Not 0: not a frame but this many frames that could not be handed
+    /// to the record writer (its ring was full), written as a `RECORDGAP`
+    /// line that `replay` reports: from there the record lacks frames the
+    /// run used or sent.
+    pub not_recorded: u64,
 }
 
 impl Recorded {
@@ -44,6 +49,9 @@ impl Recorded {
     /// handover loss candump -d's own `DROPCOUNT` line (which canplayer
     /// skips), `dropped_total` counting the losses written so far.
     pub fn write(&self, w: &mut impl Write, bus: &str, dropped_total: &mut u64) -> std::io::Result<()> {
+        if self.not_recorded > 0 {
+            return write_gap(w, self.not_recorded);
+        }
         if self.dropped > 0 {
             *dropped_total += self.dropped;
             let s = if self.dropped > 1 { "s" } else { "" };
@@ -63,10 +71,85 @@ impl Recorded {
     }
 }
 
+/// Earlier records `run --record F` keeps at start, as F.1 (the newest)
+/// to F.5 (the oldest); the one before F.5 is overwritten.
+pub const KEEP_RECORDS: usize = 5;
+
+/// Moves an existing record at `path` to `path.1`, and each earlier one a
+/// number up, keeping [`KEEP_RECORDS`]. Nothing to do without a record at
+/// `path`.
+pub(super) fn keep_earlier(path: &std::path::Path) -> std::io::Result<()> {
+    if !path.exists() {
+        return Ok(());
+    }
+    let numbered = |k: usize| {
+        let mut name = path.as_os_str().to_owned();
+        name.push(format!(".{k}"));
+        std::path::PathBuf::from(name)
+    };
+    for k in (1..KEEP_RECORDS).rev() {
+        let from = numbered(k);
+        if from.exists() {
+            std::fs::rename(&from, numbered(k + 1))?;
+        }
+    }
+    std::fs::rename(path, numbered(1))
+}
+
+/// The line of a gap in the record (module `log`'s `RECORDGAP`).
+fn write_gap(w: &mut impl Write, n: u64) -> std::io::Result<()> {
+    let s = if n > 1 { "s" } else { "" };
+    writeln!(w, "RECORDGAP: {n} frame{s} not recorded (the record writer fell behind)")
+}
+
+/// The producer end of a record ring. A frame that finds the ring full is
+/// counted, never waited for, and the record says so: before the next
+/// frame that fits, a gap marker with the count goes in (when there is
+/// room for both), and what is still missing when the run ends is written
+/// by the writer as a last marker.
+pub struct RecordTx {
+    ring: rtrb::Producer<Recorded>,
+    missing: std::sync::Arc<AtomicU64>,
+}
+
+impl RecordTx {
+    pub(super) fn new(ring: rtrb::Producer<Recorded>) -> RecordTx {
+        RecordTx { ring, missing: std::sync::Arc::new(AtomicU64::new(0)) }
+    }
+
+    /// What is missing and not yet marked, for the writer's last marker.
+    pub(super) fn missing(&self) -> std::sync::Arc<AtomicU64> {
+        self.missing.clone()
+    }
+
+    /// Hands `r` to the writer, after the marker of what went missing
+    /// before it.
+    pub(super) fn push(&mut self, r: Recorded, counters: &Counters) {
+        let missing = self.missing.load(Ordering::Relaxed);
+        if missing > 0 {
+            if self.ring.slots() < 2 {
+                self.miss(counters);
+                return;
+            }
+            let gap = Recorded { t_us: r.t_us, bus: r.bus, not_recorded: missing, ..Recorded::default() };
+            let _ = self.ring.push(gap);
+            self.missing.fetch_sub(missing, Ordering::Relaxed);
+        }
+        if self.ring.push(r).is_err() {
+            self.miss(counters);
+        }
+    }
+
+    fn miss(&self, counters: &Counters) {
+        self.missing.fetch_add(1, Ordering::Relaxed);
+        counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
 /// Hands a frame the loop consumed at the tick of wall time `t_us` to the
 /// record writer, if recording; a full ring is counted, never waited for.
 pub(super) fn record<const N: usize>(
-    rec_tx: &mut Option<rtrb::Producer<Recorded>>,
+    rec_tx: &mut Option<RecordTx>,
     t_us: u64,
     bus: u8,
     s: &InputSample<N>,
@@ -82,10 +165,26 @@ pub(super) fn record<const N: usize>(
     } else {
         data[..s.payload().len()].copy_from_slice(s.payload());
     }
-    let r = Recorded { t_us, bus, id: s.id, extended: s.extended, len: s.len, data, fd_data, dropped: 0 };
-    if rec_tx.push(r).is_err() {
-        counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
-    }
+    let r = Recorded {
+        t_us,
+        bus,
+        id: s.id,
+        extended: s.extended,
+        len: s.len,
+        data,
+        fd_data,
+        ..Recorded::default()
+    };
+    rec_tx.push(r, counters);
+}
+
+/// The writer's ends of the record rings: what the loop consumed, what
+/// the transmitter sent or saw, and what each producer could not push and
+/// has not marked yet.
+pub(super) struct RecordRings {
+    pub consumed: rtrb::Consumer<Recorded>,
+    pub sent: rtrb::Consumer<Recorded>,
+    pub missing: [std::sync::Arc<AtomicU64>; 2],
 }
 
 /// The record writer's body: every 20 ms, writes what the loop consumed
@@ -96,8 +195,7 @@ pub(super) fn write_record(
     w: &mut impl Write,
     path: &std::path::Path,
     buses: &[String],
-    consumed: &mut rtrb::Consumer<Recorded>,
-    sent: &mut rtrb::Consumer<Recorded>,
+    rings: &mut RecordRings,
     realtime_offset_ns: i128,
     done: &AtomicBool,
 ) -> Result<(), String> {
@@ -105,8 +203,14 @@ pub(super) fn write_record(
     let mut order = RecordOrder { realtime_offset_ns, ..RecordOrder::default() };
     loop {
         let last = done.load(Ordering::Acquire);
-        order.write(w, buses, consumed, sent, last).map_err(fail)?;
+        order.write(w, buses, &mut rings.consumed, &mut rings.sent, last).map_err(fail)?;
         if last {
+            // Frames that found the ring full after its last marker: the
+            // producers have stopped, so nothing adds to them any more.
+            let n: u64 = rings.missing.iter().map(|m| m.swap(0, Ordering::Relaxed)).sum();
+            if n > 0 {
+                write_gap(w, n).map_err(fail)?;
+            }
             return w.flush().map_err(fail);
         }
         std::thread::sleep(Duration::from_millis(20));
@@ -161,5 +265,78 @@ impl RecordOrder {
             r.write(w, bus, &mut self.dropped_total)?;
         }
         w.flush()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(t_us: u64) -> Recorded {
+        Recorded { t_us, id: 0x123, len: 1, data: [t_us as u8, 0, 0, 0, 0, 0, 0, 0], ..Recorded::default() }
+    }
+
+    fn text_of(ring: &mut rtrb::Consumer<Recorded>) -> String {
+        let mut out = Vec::new();
+        let mut total = 0;
+        while let Ok(r) = ring.pop() {
+            r.write(&mut out, "can0", &mut total).unwrap();
+        }
+        String::from_utf8(out).unwrap()
+    }
+
+    #[test]
+    fn a_full_ring_is_marked_before_the_next_frame_that_fits_and_at_the_end() {
+        let counters = Counters::default();
+        let (ring, mut consumer) = rtrb::RingBuffer::new(4);
+        let mut tx = RecordTx::new(ring);
+        for t in 0..10 {
+            tx.push(frame(t), &counters);
+        }
+        assert_eq!(counters.record_ring_full.load(Ordering::Relaxed), 6);
+        let first = text_of(&mut consumer);
+        assert_eq!(first.lines().count(), 4, "{first}");
+        // Room again: the marker of the six, then the frame.
+        tx.push(frame(10), &counters);
+        let next = text_of(&mut consumer);
+        let lines: Vec<&str> = next.lines().collect();
+        assert_eq!(lines[0], "RECORDGAP: 6 frames not recorded (the record writer fell behind)");
+        assert!(lines[1].ends_with("can0 123#0A"), "{next}");
+        assert_eq!(tx.missing().load(Ordering::Relaxed), 0);
+        // Full again at the end of the run: the writer's last marker.
+        for t in 11..20 {
+            tx.push(frame(t), &counters);
+        }
+        let mut out = Vec::new();
+        let done = AtomicBool::new(true);
+        let (_, sent) = rtrb::RingBuffer::<Recorded>::new(1);
+        let none = std::sync::Arc::new(AtomicU64::new(0));
+        let mut rings = RecordRings { consumed: consumer, sent, missing: [tx.missing(), none] };
+        write_record(&mut out, std::path::Path::new("r.log"), &["can0".to_string()], &mut rings, 0, &done)
+            .unwrap();
+        let end = String::from_utf8(out).unwrap();
+        assert_eq!(end.lines().count(), 5, "{end}");
+        assert_eq!(
+            end.lines().last(),
+            Some("RECORDGAP: 5 frames not recorded (the record writer fell behind)")
+        );
+    }
+
+    #[test]
+    fn a_new_record_keeps_the_earlier_ones_numbered() {
+        let dir = tempfile::tempdir().unwrap();
+        let f = dir.path().join("run.log");
+        keep_earlier(&f).unwrap();
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "nothing to keep");
+        for start in 0..8 {
+            keep_earlier(&f).unwrap();
+            std::fs::write(&f, format!("start {start}")).unwrap();
+        }
+        let read = |k: usize| std::fs::read_to_string(dir.path().join(format!("run.log.{k}"))).ok();
+        assert_eq!(std::fs::read_to_string(&f).unwrap(), "start 7");
+        for k in 1..=KEEP_RECORDS {
+            assert_eq!(read(k), Some(format!("start {}", 7 - k)), "run.log.{k}");
+        }
+        assert_eq!(read(KEEP_RECORDS + 1), None);
     }
 }

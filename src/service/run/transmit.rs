@@ -6,7 +6,7 @@
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use super::record::Recorded;
+use super::record::{RecordTx, Recorded};
 use super::shared::{BACKOFF_MAX, BACKOFF_MIN, Counters, Placed, TxFrame, report_counters, tx_priority};
 use crate::can::j1939;
 use crate::can::socket::{Sent, TxSocket};
@@ -33,7 +33,7 @@ impl TxContext<'_> {
     /// A record of a frame seen or sent at monotonic `t_ns` on `bus`.
     fn record(
         &self,
-        sent: &mut Option<rtrb::Producer<Recorded>>,
+        sent: &mut Option<RecordTx>,
         t_ns: u64,
         bus: usize,
         id: u32,
@@ -52,12 +52,9 @@ impl TxContext<'_> {
             extended,
             len: n as u8,
             data,
-            fd_data: None,
-            dropped: 0,
+            ..Recorded::default()
         };
-        if sent.push(r).is_err() {
-            self.counters.record_ring_full.fetch_add(1, Ordering::Relaxed);
-        }
+        sent.push(r, self.counters);
     }
 
     /// Whether the outputs of source address `from` may move to `to`: no
@@ -136,12 +133,7 @@ fn start_claims(ctx: &TxContext, b: usize, bus: &mut TxBus) {
 
 /// Sends the claims not yet out (each one's wait starts when it is) and
 /// the Cannot Claim Address answers that are due.
-fn send_pending_claims(
-    ctx: &TxContext,
-    b: usize,
-    bus: &mut TxBus,
-    sent: &mut Option<rtrb::Producer<Recorded>>,
-) {
+fn send_pending_claims(ctx: &TxContext, b: usize, bus: &mut TxBus, sent: &mut Option<RecordTx>) {
     let Some(socket) = &bus.socket else { return };
     for c in bus.claims.iter_mut() {
         if let Some(f) = c.pending_claim()
@@ -163,7 +155,7 @@ fn send_nm(
     socket: &TxSocket,
     b: usize,
     f: j1939::NmFrame,
-    sent: &mut Option<rtrb::Producer<Recorded>>,
+    sent: &mut Option<RecordTx>,
 ) -> bool {
     if let Ok(Sent::Sent) = socket.try_send(f.id, true, f.payload()) {
         ctx.record(sent, rt::clock::now_ns(), b, f.id, true, f.payload());
@@ -173,7 +165,7 @@ fn send_nm(
 }
 
 /// Reads and answers the network-management frames waiting on bus `b`.
-fn handle_nm(ctx: &TxContext, b: usize, state: &mut [TxBus], sent: &mut Option<rtrb::Producer<Recorded>>) {
+fn handle_nm(ctx: &TxContext, b: usize, state: &mut [TxBus], sent: &mut Option<RecordTx>) {
     for _ in 0..64 {
         let Some(socket) = &state[b].socket else { return };
         let Some((id, data, n)) = socket.try_receive() else { return };
@@ -289,7 +281,7 @@ fn report_claim(interface: &str, name: j1939::Name, event: j1939::Event) {
 pub(super) async fn transmit(
     plan: &Plan,
     ring: &mut rtrb::Consumer<TxFrame>,
-    sent: &mut Option<rtrb::Producer<Recorded>>,
+    sent: &mut Option<RecordTx>,
     counters: &Counters,
     realtime_offset_ns: i128,
 ) {
@@ -373,7 +365,7 @@ fn send_frame(
     frame: TxFrame,
     now: Instant,
     now_us: u64,
-    sent: &mut Option<rtrb::Producer<Recorded>>,
+    sent: &mut Option<RecordTx>,
 ) {
     let counters = ctx.counters;
     let TxFrame { frame: f, expires_ns, pressure } = frame;
