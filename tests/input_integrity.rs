@@ -354,3 +354,64 @@ fn replay_of_corrupted_input_reports_input_invalid_and_counts_rejects() {
     // EPBE_Health every second from the first input: at 0 s, 1 s, 2 s.
     assert_eq!(rejected, [0.0, 11.0, 21.0]);
 }
+
+#[test]
+fn the_receivers_precheck_refuses_a_wrong_length_or_checksum_only() {
+    let e = bundled();
+    let rule = &e.plan().channels[0].input;
+    let good = frame(&e, 500.0, 3);
+    assert!(rule.well_formed(&good));
+    assert!(!rule.well_formed(&good[..good.len() - 1]), "one byte short");
+    let mut longer = good.clone();
+    longer.push(0);
+    assert!(!rule.well_formed(&longer), "one byte long");
+    for byte in 0..good.len() {
+        let mut bad = good.clone();
+        bad[byte] ^= 0x01;
+        assert!(!rule.well_formed(&bad), "byte {byte} flipped");
+    }
+    // Without a checksum, any frame of the right length passes.
+    let dir = tempfile::tempdir().expect("temp dir");
+    let text = std::fs::read_to_string(custom_input(dir.path(), "")).expect("read");
+    let path = dir.path().join("none.toml");
+    std::fs::write(&path, format!("{text}input_checksum = \"none\"\n")).expect("write");
+    let plan = Plan::compile(&Config::load_with_env(Some(&path), std::iter::empty()).expect("config"))
+        .expect("plan");
+    let rule = &plan.channels[0].input;
+    assert!(rule.well_formed(&[0xFF; 6]));
+    assert!(!rule.well_formed(&[0xFF; 5]));
+}
+
+#[test]
+fn a_counter_of_32_bits_is_checked_and_one_of_33_refused() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let with_counter = |bits: u32| {
+        let dbc = dir.path().join(format!("c{bits}.dbc"));
+        std::fs::write(
+            &dbc,
+            format!(
+                "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: EPB\n\n\
+                 BO_ 2566852910 In: 8 EPB\n\
+                 SG_ Crc : 0|8@1+ (1,0) [0|255] \"\" Vector__XXX\n\
+                 SG_ Cnt : 8|{bits}@1+ (1,0) [0|0] \"\" Vector__XXX\n\
+                 SG_ P : 48|16@1+ (0.1,0) [0|6425.5] \"kPa\" Vector__XXX\n\n"
+            ),
+        )
+        .expect("write DBC");
+        let cfg = dir.path().join(format!("c{bits}.toml"));
+        std::fs::write(
+            &cfg,
+            format!(
+                "[can]\ndbc = [\"{}\", \"{}\"]\n[[channels]]\nname = \"c\"\ninput_message = \"In\"\n\
+                 input_signal = \"P\"\ninput_counter_signal = \"Cnt\"\ninput_checksum_signal = \"Crc\"\n",
+                root().join("dbc/epb-estimator.dbc").display(),
+                dbc.display()
+            ),
+        )
+        .expect("write config");
+        Config::load_with_env(Some(&cfg), std::iter::empty()).and_then(|c| Plan::compile(&c).map(|_| ()))
+    };
+    assert!(with_counter(32).is_ok(), "{:?}", with_counter(32).err().map(|e| e.to_string()));
+    let err = with_counter(33).expect_err("a 33-bit counter").to_string();
+    assert!(err.contains("too large for the 33-bit counter Cnt of In"), "{err}");
+}

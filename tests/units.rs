@@ -461,3 +461,27 @@ fn inputs_and_outputs_in_no_unknown_or_wrong_units_are_refused_naming_the_signal
     let out = check_config(&cfg);
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+#[test]
+fn check_config_shows_each_conversion_with_its_sign() {
+    use epb_estimator::can::units::Quantity;
+    let dir = tempfile::tempdir().expect("temp dir");
+    let plan = |name: &str, unit: InputUnit, extra: &str| {
+        let cfg = write_setup(dir.path(), name, &dbc_text(&[(INPUT_SG, input_line(unit))]), extra, "");
+        let cfg = Config::load_with_env(Some(&cfg), std::iter::empty()).expect("config");
+        Plan::compile(&cfg).expect("plan")
+    };
+    let kpa = plan("kpa", KPA, "");
+    assert_eq!(kpa.channels[0].input.value.describe(Quantity::Pressure), "in kPa");
+    let bar = plan("bar", BAR, "");
+    assert_eq!(bar.channels[0].input.value.describe(Quantity::Pressure), "in \"bar\": kPa = value x 100");
+    // Absolute to gauge: the atmosphere is subtracted, and says so.
+    let abs = plan("abs", BAR, "input_pressure = \"absolute\"\n");
+    assert_eq!(
+        abs.channels[0].input.value.describe(Quantity::Pressure),
+        "in \"bar\": kPa = value x 100 - 101.3 (absolute to gauge)"
+    );
+    // The largest value the input carries, in kPa: the DBC's maximum in bar.
+    let largest = bar.channels[0].input.value.largest_value().expect("a range");
+    assert!((largest - 0.0005 * 64255.0 * 100.0).abs() < 1e-6, "{largest}");
+}
