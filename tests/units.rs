@@ -425,7 +425,18 @@ fn inputs_and_outputs_in_no_unknown_or_wrong_units_are_refused_naming_the_signal
     let input = |unit: &str| (INPUT_SG, INPUT_SG.replace("\"kPa\"", &format!("\"{unit}\"")));
     let cases: Vec<Refusal> = vec![
         ("no-unit", input(""), "", &["EPB_Status.EPB_DeliveryPressure", "has no unit", "input_unit"]),
-        ("furlong", input("furlong"), "", &["EPB_Status.EPB_DeliveryPressure", "\"furlong\"", "input_unit"]),
+        (
+            "furlong",
+            input("furlong"),
+            "",
+            &[
+                "EPB_Status.EPB_DeliveryPressure",
+                "\"furlong\"",
+                "input_unit",
+                // The pressure units by their first names, and no other.
+                "(pa, hpa, kpa, mpa, mbar, bar, psi, kpag, barg, psig, mmhg, inh2o)",
+            ],
+        ),
         (
             "unknown-override",
             input(""),
