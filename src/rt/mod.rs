@@ -219,6 +219,7 @@ impl LoopThread {
                 ticks += 1;
                 shared.progress.fetch_add(1, Ordering::Release);
                 if flow.is_break() {
+                    stats.not_run(wake.due - i - 1);
                     break 'wakes StopReason::Body;
                 }
             }

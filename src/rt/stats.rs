@@ -104,6 +104,13 @@ impl LatencyStats {
         }
     }
 
+    /// `n` ticks of the last wake recorded were not run after all: the
+    /// body ended the loop before them.
+    #[inline]
+    pub fn not_run(&mut self, n: u64) {
+        self.ticks = self.ticks.saturating_sub(n);
+    }
+
     /// Records one wake. No allocation: the histogram never resizes, and
     /// out-of-range values saturate.
     #[inline]
