@@ -412,6 +412,16 @@ fn a_counter_of_32_bits_is_checked_and_one_of_33_refused() {
         Config::load_with_env(Some(&cfg), std::iter::empty()).and_then(|c| Plan::compile(&c).map(|_| ()))
     };
     assert!(with_counter(32).is_ok(), "{:?}", with_counter(32).err().map(|e| e.to_string()));
+    // The largest step a 6-bit counter can tell from a step back, 31, is
+    // allowed; 32 is not.
+    let at_most =
+        Config::load_with_env(Some(&custom_input(dir.path(), "max_counter_step = 31\n")), std::iter::empty())
+            .and_then(|c| Plan::compile(&c).map(|_| ()));
+    assert!(at_most.is_ok(), "{:?}", at_most.err().map(|e| e.to_string()));
+    let over =
+        Config::load_with_env(Some(&custom_input(dir.path(), "max_counter_step = 32\n")), std::iter::empty())
+            .and_then(|c| Plan::compile(&c).map(|_| ()));
+    assert!(over.is_err(), "a step of 32 on a 6-bit counter");
     let err = with_counter(33).expect_err("a 33-bit counter").to_string();
     assert!(err.contains("too large for the 33-bit counter Cnt of In"), "{err}");
 }
