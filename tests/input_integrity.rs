@@ -187,17 +187,21 @@ fn frames_the_daemon_lost_itself_widen_the_next_counter_check_once() {
 /// A DBC whose input has a 6-bit counter in bits 8..14 and its checksum in
 /// byte 0, and a config using it (outputs from the bundled DBC).
 fn custom_input(dir: &Path, extra: &str) -> PathBuf {
-    let dbc = dir.join("in.dbc");
-    std::fs::write(
-        &dbc,
-        "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: EPB\n\n\
-         BO_ 2566852910 In: 6 EPB\n\
-         SG_ Crc : 0|8@1+ (1,0) [0|255] \"\" Vector__XXX\n\
-         SG_ Cnt : 8|6@1+ (1,0) [0|63] \"\" Vector__XXX\n\
-         SG_ P : 23|16@0+ (0.1,0) [0|6425.5] \"kPa\" Vector__XXX\n\n",
-    )
-    .expect("write DBC");
-    let cfg = dir.join("in.toml");
+    let message = "BO_ 2566852910 In: 6 EPB\n\
+                   SG_ Crc : 0|8@1+ (1,0) [0|255] \"\" Vector__XXX\n\
+                   SG_ Cnt : 8|6@1+ (1,0) [0|63] \"\" Vector__XXX\n\
+                   SG_ P : 23|16@0+ (0.1,0) [0|6425.5] \"kPa\" Vector__XXX\n";
+    input_setup(dir, "in", message, extra)
+}
+
+/// Writes `NAME.dbc` with the input message `In` (`message`, its BO_ and
+/// SG_ lines) and `NAME.toml`, a channel reading its `P`, counter `Cnt` and
+/// checksum `Crc` (with `extra` keys; outputs from the bundled DBC).
+fn input_setup(dir: &Path, name: &str, message: &str, extra: &str) -> PathBuf {
+    let dbc = dir.join(format!("{name}.dbc"));
+    std::fs::write(&dbc, format!("VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: EPB\n\n{message}\n"))
+        .expect("write DBC");
+    let cfg = dir.join(format!("{name}.toml"));
     std::fs::write(
         &cfg,
         format!(
@@ -386,29 +390,13 @@ fn the_receivers_precheck_refuses_a_wrong_length_or_checksum_only() {
 fn a_counter_of_32_bits_is_checked_and_one_of_33_refused() {
     let dir = tempfile::tempdir().expect("temp dir");
     let with_counter = |bits: u32| {
-        let dbc = dir.path().join(format!("c{bits}.dbc"));
-        std::fs::write(
-            &dbc,
-            format!(
-                "VERSION \"\"\n\nNS_ :\n\nBS_:\n\nBU_: EPB\n\n\
-                 BO_ 2566852910 In: 8 EPB\n\
-                 SG_ Crc : 0|8@1+ (1,0) [0|255] \"\" Vector__XXX\n\
-                 SG_ Cnt : 8|{bits}@1+ (1,0) [0|0] \"\" Vector__XXX\n\
-                 SG_ P : 48|16@1+ (0.1,0) [0|6425.5] \"kPa\" Vector__XXX\n\n"
-            ),
-        )
-        .expect("write DBC");
-        let cfg = dir.path().join(format!("c{bits}.toml"));
-        std::fs::write(
-            &cfg,
-            format!(
-                "[can]\ndbc = [\"{}\", \"{}\"]\n[[channels]]\nname = \"c\"\ninput_message = \"In\"\n\
-                 input_signal = \"P\"\ninput_counter_signal = \"Cnt\"\ninput_checksum_signal = \"Crc\"\n",
-                root().join("dbc/epb-estimator.dbc").display(),
-                dbc.display()
-            ),
-        )
-        .expect("write config");
+        let message = format!(
+            "BO_ 2566852910 In: 8 EPB\n\
+             SG_ Crc : 0|8@1+ (1,0) [0|255] \"\" Vector__XXX\n\
+             SG_ Cnt : 8|{bits}@1+ (1,0) [0|0] \"\" Vector__XXX\n\
+             SG_ P : 48|16@1+ (0.1,0) [0|6425.5] \"kPa\" Vector__XXX\n"
+        );
+        let cfg = input_setup(dir.path(), &format!("c{bits}"), &message, "");
         Config::load_with_env(Some(&cfg), std::iter::empty()).and_then(|c| Plan::compile(&c).map(|_| ()))
     };
     assert!(with_counter(32).is_ok(), "{:?}", with_counter(32).err().map(|e| e.to_string()));
