@@ -14,7 +14,7 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 
 use tracing::field::{Field, Visit};
@@ -59,7 +59,7 @@ pub struct Deferred {
 
 /// The handle of the installed logging: its drop counter and its flush.
 struct Installed {
-    queue: Mutex<SyncSender<Queued>>,
+    queue: SyncSender<Queued>,
     dropped: Arc<AtomicU64>,
 }
 
@@ -213,7 +213,7 @@ where
     if spawned.is_err() || tracing_subscriber::registry().with(filter).with(front).try_init().is_err() {
         return false;
     }
-    INSTALLED.set(Installed { queue: Mutex::new(queue), dropped }).is_ok()
+    INSTALLED.set(Installed { queue, dropped }).is_ok()
 }
 
 /// Waits, at most `within`, until the writer has written every event
@@ -222,7 +222,7 @@ where
 pub fn flush(within: Duration) {
     let Some(installed) = INSTALLED.get() else { return };
     let (done, wait) = std::sync::mpsc::sync_channel(1);
-    let queue = installed.queue.lock().unwrap_or_else(|p| p.into_inner()).clone();
+    let queue = &installed.queue;
     // Blocking here is what the caller asks for, but never longer than
     // `within`: a queue full behind a stalled journal gives up.
     let deadline = std::time::Instant::now() + within;
@@ -257,7 +257,7 @@ fn normal_scheduler() {
 mod tests {
     use super::*;
     use std::io::Write;
-    use std::sync::Condvar;
+    use std::sync::{Condvar, Mutex};
 
     /// A writer that blocks every write until it is opened, standing for a
     /// stalled journal, and keeps what was written.
